@@ -1,0 +1,191 @@
+"""The small base every device driver shares (style: python-can's ``BusABC``).
+
+The base owns opening and closing (context manager, idempotent ``close()``), the receive call
+with its timeout, and the counters every stream reports (received, rejected, dropped). A
+concrete driver fills in three hooks: ``_open`` (connect, read calibration, start streaming;
+raise ``DeviceConnectionError`` naming the device and address if it does not answer),
+``_recv`` (wait up to ``timeout_s`` for input and return what it parsed) and ``_close``.
+
+Rejected input (garbage, wrong header, truncated records) is counted, never raised: a driver
+must not die of a bad datagram. Drivers register by name in ``DRIVERS`` so a rig configuration
+picks them (``driver = "netft"``).
+"""
+
+from __future__ import annotations
+
+import threading
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any, ClassVar, Self
+
+import numpy as np
+import numpy.typing as npt
+
+from acquisition.clock import HostClock
+from acquisition.errors import AcquisitionError
+from schemas.messages import Message
+from schemas.session import DeviceInfo
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One parsed message, ready for the session writer."""
+
+    topic: str
+    message: Message
+    host_time_ns: int
+    """Host receive time, UNIX ns (the MCAP log_time)."""
+    sequence: int = 0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One raw camera frame; it is encoded off the reader's thread."""
+
+    image: npt.NDArray[np.uint8]
+    """(height, width, 3) BGR."""
+    frame_index: int
+    device_time_s: float | None
+    host_time_ns: int
+    dropped_before: int = 0
+
+
+@dataclass
+class Counters:
+    """Per-stream counters, safe to read from another thread."""
+
+    received: int = 0
+    rejected: int = 0
+    dropped: int = 0
+    last_receive_ns: int | None = None
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def add(self, *, received: int = 0, rejected: int = 0, dropped: int = 0) -> None:
+        """Add to the counters atomically."""
+        with self._lock:
+            self.received += received
+            self.rejected += rejected
+            self.dropped += dropped
+
+    def snapshot(self) -> tuple[int, int, int]:
+        """(received, rejected, dropped) read together."""
+        with self._lock:
+            return self.received, self.rejected, self.dropped
+
+
+class Driver(ABC):
+    """Base of every device driver. Subclasses set ``name`` and ``device`` and fill the hooks."""
+
+    name: ClassVar[str]
+    """Registry key, as written in a rig configuration (``netft``, ``dvrk``, ...)."""
+    device: ClassVar[str]
+    """The rig role it fills: ``force_sensor``, ``psm`` or ``camera``."""
+
+    def __init__(self, settings: Any, clock: HostClock) -> None:
+        self.settings = settings
+        self.clock = clock
+        self.counters = Counters()
+        self._opened = False
+        self._closed = False
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def open(self) -> None:
+        """Connect and start streaming; raises ``DeviceConnectionError`` if the device is mute."""
+        if self._closed:
+            raise AcquisitionError(f"{self.describe()}: driver already closed")
+        if not self._opened:
+            try:
+                self._open()
+            except BaseException:
+                self._close()
+                self._closed = True
+                raise
+            self._opened = True
+
+    def close(self) -> None:
+        """Stop streaming and release sockets; safe to call more than once."""
+        if not self._closed:
+            self._closed = True
+            self._close()
+
+    @property
+    def is_open(self) -> bool:
+        """Whether ``open()`` succeeded and ``close()`` has not been called."""
+        return self._opened and not self._closed
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- receiving ---------------------------------------------------------------------------
+    def read(self, timeout_s: float) -> list[Sample | Frame]:
+        """Wait up to ``timeout_s`` for input; return what parsed (maybe nothing)."""
+        if not self.is_open:
+            raise AcquisitionError(f"{self.describe()}: read() on a driver that is not open")
+        out = self._recv(timeout_s)
+        if out:
+            self.counters.last_receive_ns = self.clock.now_ns()
+        return out
+
+    def describe(self) -> str:
+        """``device (driver) at address``, for messages."""
+        return f"{self.device} ({self.name}) at {self.address()}"
+
+    # -- hooks -------------------------------------------------------------------------------
+    @abstractmethod
+    def address(self) -> str:
+        """Where the device is, as configured (``udp://192.168.1.1:49152``)."""
+
+    @abstractmethod
+    def _open(self) -> None: ...
+
+    @abstractmethod
+    def _recv(self, timeout_s: float) -> list[Sample | Frame]: ...
+
+    @abstractmethod
+    def _close(self) -> None: ...
+
+    def device_info(self) -> DeviceInfo:
+        """What the device told about itself (serial, firmware), for the session metadata."""
+        return DeviceInfo(driver=self.name, address=self.address())
+
+    def attachments(self) -> dict[str, bytes]:
+        """Calibration and settings as read from the device, by file name, for the session."""
+        return {}
+
+    def set_bias(self) -> None:  # noqa: B027 (optional hook; most devices have no bias)
+        """Zero the device's software bias, where it has one."""
+
+
+#: Driver classes by rig-configuration name.
+DRIVERS: dict[str, type[Driver]] = {}
+
+
+def register_driver(cls: type[Driver]) -> type[Driver]:
+    """Class decorator: add a driver to ``DRIVERS`` under its ``name``."""
+    if cls.name in DRIVERS:
+        raise AcquisitionError(f"driver name {cls.name!r} registered twice")
+    DRIVERS[cls.name] = cls
+    return cls
+
+
+def driver_class(name: str) -> type[Driver]:
+    """The driver registered as ``name``; the error lists the known names."""
+    try:
+        return DRIVERS[name]
+    except KeyError:
+        known = ", ".join(sorted(DRIVERS)) or "none"
+        raise AcquisitionError(f"no driver named {name!r} (known: {known})") from None
+
+
+DriverFactory = Callable[[Any, HostClock], Driver]

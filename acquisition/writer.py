@@ -1,0 +1,263 @@
+"""The session writer: the one place that produces contract 1's MCAP files.
+
+Both ``acq simulate`` and the live recorder write through ``SessionWriter``. It writes to
+``NAME.mcap.partial`` and renames to ``NAME.mcap`` on ``finish()``, never overwrites a session,
+and closes a zstd chunk whenever the chunk's messages span ``chunk_span_s`` of log time or
+``chunk_span_s`` of wall time has passed, flushing it to the OS, so a crash loses at most that.
+
+Messages are JSON (schemas generated from ``schemas.messages``) except camera images, which are
+``foxglove.CompressedImage`` protobuf so that Foxglove shows them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Self
+
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from acquisition.errors import SessionExistsError, SessionWriteError
+from schemas import topics
+from schemas.jsonschema import message_schema_bytes
+from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
+from schemas.session import SessionInfo, SimulationTruth
+
+PARTIAL_SUFFIX = ".partial"
+PROFILE = "forcekit"
+
+
+def software_version() -> str:
+    """The installed forcekit version (``0+unknown`` when run from an uninstalled tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("forcekit")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def partial_path(path: Path) -> Path:
+    """Where a session is written while it is open."""
+    return path.with_name(path.name + PARTIAL_SUFFIX)
+
+
+class SessionWriter:
+    """Writes one session file. Use as a context manager; ``finish()`` makes it final.
+
+    Leaving the ``with`` block without ``finish()`` (an exception) still writes a valid, finished
+    MCAP file, but leaves it under the ``.partial`` name so it is never taken for a complete
+    session; ``acq recover`` or a rename makes it one.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        info: SessionInfo,
+        *,
+        chunk_span_s: float = 1.0,
+        chunk_size_bytes: int = 4 * 1024 * 1024,
+        fsync: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        self.partial = partial_path(self.path)
+        for p in (self.path, self.partial):
+            if p.exists():
+                raise SessionExistsError(f"{p}: a session file is already there; not overwriting")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._stream: IO[bytes] = open(self.partial, "xb")  # noqa: SIM115 (closed in close())
+        except FileExistsError as exc:
+            raise SessionExistsError(f"{self.partial}: a session file is already there") from exc
+        self._chunk_span_ns = int(chunk_span_s * 1e9)
+        self._fsync = fsync
+        self._writer = Writer(
+            self._stream, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD
+        )
+        self._writer.start(profile=PROFILE, library=f"forcekit {software_version()}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._chunk_first_ns: int | None = None
+        self._last_flush_wall = time.monotonic()
+        self._closed = False
+        self._finished = False
+        self.messages_written = 0
+        self.info = info
+        self.add_metadata(topics.SESSION_METADATA, session_metadata(info))
+
+    # -- context manager -------------------------------------------------------------------
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- channels --------------------------------------------------------------------------
+    def _schema_id(self, schema_name: str) -> int:
+        sid = self._schemas.get(schema_name)
+        if sid is None:
+            if schema_name == COMPRESSED_IMAGE_SCHEMA:
+                data = build_file_descriptor_set(CompressedImage).SerializeToString()
+                sid = self._writer.register_schema(schema_name, "protobuf", data)
+            else:
+                data = message_schema_bytes(schema_name)
+                sid = self._writer.register_schema(schema_name, "jsonschema", data)
+            self._schemas[schema_name] = sid
+        return sid
+
+    def channel(self, topic: str, schema_name: str | None = None) -> int:
+        """The channel id of ``topic``, registering it (with its contract-1 schema) if new."""
+        cid = self._channels.get(topic)
+        if cid is None:
+            if schema_name is None:
+                schema_name = topics.TOPIC_SPECS[topic].schema_name
+            encoding = "protobuf" if schema_name == COMPRESSED_IMAGE_SCHEMA else "json"
+            cid = self._writer.register_channel(topic, encoding, self._schema_id(schema_name))
+            self._channels[topic] = cid
+        return cid
+
+    # -- writing ---------------------------------------------------------------------------
+    def write(self, topic: str, message: Message, log_time_ns: int, sequence: int = 0) -> None:
+        """Write one JSON message; ``log_time_ns`` is the host receive time (UNIX ns)."""
+        self.write_json(topic, message.model_dump_json().encode(), log_time_ns, sequence)
+
+    def write_json(self, topic: str, data: bytes, log_time_ns: int, sequence: int = 0) -> None:
+        """Write an already-serialised JSON message (fast path for bulk writers).
+
+        The bytes must validate against the topic's schema; the caller guarantees it.
+        """
+        self._add(self.channel(topic), data, log_time_ns, sequence)
+
+    def write_image(
+        self,
+        topic: str,
+        data: bytes,
+        image_format: str,
+        log_time_ns: int,
+        *,
+        frame_id: str = "camera_left",
+        sequence: int = 0,
+    ) -> None:
+        """Write one encoded camera frame (``png`` or ``jpeg``) as foxglove.CompressedImage."""
+        msg = CompressedImage(frame_id=frame_id, data=data, format=image_format)
+        msg.timestamp.FromNanoseconds(log_time_ns)
+        cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
+        self._add(cid, msg.SerializeToString(), log_time_ns, sequence)
+
+    def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:
+        if self._closed:
+            raise SessionWriteError(f"{self.partial}: the session writer is closed")
+        try:
+            self._writer.add_message(
+                channel_id=channel_id,
+                log_time=log_time_ns,
+                publish_time=log_time_ns,
+                data=data,
+                sequence=sequence & 0xFFFFFFFF,
+            )
+        except OSError as exc:
+            raise SessionWriteError(f"{self.partial}: writing failed: {exc.strerror}") from exc
+        self.messages_written += 1
+        if self._chunk_first_ns is None:
+            self._chunk_first_ns = log_time_ns
+        elif log_time_ns - self._chunk_first_ns >= self._chunk_span_ns:
+            self.flush()
+
+    def tick(self) -> None:
+        """Flush if ``chunk_span_s`` of wall time passed since the last flush (live use)."""
+        if time.monotonic() - self._last_flush_wall >= self._chunk_span_ns / 1e9:
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``)."""
+        try:
+            self._writer.flush()  # type: ignore[no-untyped-call]
+            if self._fsync:
+                os.fsync(self._stream.fileno())
+        except OSError as exc:
+            raise SessionWriteError(f"{self.partial}: writing failed: {exc.strerror}") from exc
+        self._chunk_first_ns = None
+        self._last_flush_wall = time.monotonic()
+
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """Write a metadata record (string → string)."""
+        self._writer.add_metadata(name, values)
+
+    def add_simulation_truth(self, truth: SimulationTruth) -> None:
+        """Write the ``simulation`` metadata record of a simulated session."""
+        self.add_metadata(
+            topics.SIMULATION_METADATA,
+            {"json": truth.model_dump_json(), "seed": str(truth.seed)},
+        )
+
+    def add_attachment(
+        self,
+        name: str,
+        data: bytes,
+        media_type: str = "application/octet-stream",
+        time_ns: int | None = None,
+    ) -> None:
+        """Attach a file (the rig config, a device's calibration); ``time_ns`` defaults to now."""
+        now = time.time_ns() if time_ns is None else time_ns
+        self._writer.add_attachment(
+            create_time=now, log_time=now, name=name, media_type=media_type, data=data
+        )
+
+    @property
+    def bytes_written(self) -> int:
+        """Bytes on disk so far (flushed chunks and records)."""
+        try:
+            return self._stream.tell()
+        except (OSError, ValueError):
+            return 0
+
+    # -- ending ----------------------------------------------------------------------------
+    def finish(self) -> Path:
+        """Write the summary, close the file and rename it to its final name."""
+        self._close_stream()
+        if self.path.exists():
+            raise SessionExistsError(f"{self.path}: appeared while recording; kept {self.partial}")
+        os.replace(self.partial, self.path)
+        self._finished = True
+        return self.path
+
+    def close(self) -> None:
+        """Idempotent: finish the MCAP structure but keep the ``.partial`` name."""
+        self._close_stream()
+
+    def _close_stream(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()  # type: ignore[no-untyped-call]
+            self._stream.flush()
+            if self._fsync:
+                os.fsync(self._stream.fileno())
+        except OSError as exc:
+            raise SessionWriteError(f"{self.partial}: finishing failed: {exc.strerror}") from exc
+        finally:
+            self._stream.close()
+
+
+def session_metadata(info: SessionInfo) -> dict[str, str]:
+    """The ``session`` metadata record: the whole info as JSON plus a few flat keys for tools."""
+    return {
+        "json": info.model_dump_json(),
+        "clip": info.clip.name,
+        "configuration": str(info.clip.configuration),
+        "material": str(info.clip.material),
+        "tool": str(info.clip.tool),
+        "index": str(info.clip.index),
+        "operator": info.operator,
+        "software_version": info.software_version,
+    }

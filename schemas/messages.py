@@ -1,0 +1,143 @@
+"""Messages of a session file (contract 1), one pydantic model per MCAP channel schema.
+
+Every message carries the device's own time (``device_time_s``, in the device's clock domain,
+not aligned to the host) and what the device sent besides the data (sequence numbers, status
+words, validity). The host receive time is the MCAP ``log_time``, not a field.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class Message(BaseModel):
+    """Base of every channel message; ``schema_name`` is the MCAP schema name."""
+
+    model_config = ConfigDict(extra="forbid")
+    schema_name: ClassVar[str]
+
+
+class WrenchSample(Message):
+    """A force/torque sample: the force sensor's (sensor frame) or the dVRK's estimate (body frame).
+
+    ``rdt_sequence``, ``ft_sequence`` and ``status`` are what an ATI Net F/T sends per record
+    (RDT sequence per record in the stream; the sensor's internal sample counter; status word,
+    bit 31 = error). They are ``None`` for sources that have no such field.
+    """
+
+    schema_name: ClassVar[str] = "forcekit.WrenchSample"
+    frame_id: str = Field(description="'sensor' (force sensor) or 'body' (tool-tip frame).")
+    device_time_s: float | None = Field(description="Device clock, s, own domain.")
+    force_n: Vec3
+    torque_nm: Vec3
+    rdt_sequence: int | None = None
+    ft_sequence: int | None = None
+    status: int | None = None
+
+
+class JointState(Message):
+    """Joint positions (rad, or m for insertion), velocities (rad/s, m/s), efforts (N·m, N)."""
+
+    schema_name: ClassVar[str] = "forcekit.JointState"
+    device_time_s: float | None = Field(description="dVRK clock: s since the dVRK started.")
+    name: list[str]
+    position: list[float]
+    velocity: list[float] = Field(default_factory=list)
+    effort: list[float] = Field(default_factory=list)
+    valid: bool = True
+
+
+class PoseSample(Message):
+    """Tool-tip pose in the PSM base frame: position m, orientation quaternion x y z w."""
+
+    schema_name: ClassVar[str] = "forcekit.PoseSample"
+    device_time_s: float | None
+    position_m: Vec3
+    orientation_xyzw: Annotated[list[float], Field(min_length=4, max_length=4)]
+    reference_frame: str = ""
+    moving_frame: str = ""
+    valid: bool = True
+
+
+class TwistSample(Message):
+    """Body-frame (tool-tip) twist: linear m/s, angular rad/s."""
+
+    schema_name: ClassVar[str] = "forcekit.TwistSample"
+    device_time_s: float | None
+    linear_mps: Vec3
+    angular_radps: Vec3
+    valid: bool = True
+
+
+class Jacobian(Message):
+    """The PSM's 6×6 body Jacobian, row-major, linear rows first (m/rad or m/m, rad/rad)."""
+
+    schema_name: ClassVar[str] = "forcekit.Jacobian"
+    device_time_s: float | None
+    rows: int = 6
+    cols: int = 6
+    data: Annotated[list[float], Field(min_length=1)]
+    valid: bool = True
+
+
+class FrameInfo(Message):
+    """The camera frame's bookkeeping, on a sibling channel of the image.
+
+    The image and its ``FrameInfo`` share ``log_time`` and the MCAP message ``sequence``
+    (= ``frame_index``), so either finds the other.
+    """
+
+    schema_name: ClassVar[str] = "forcekit.FrameInfo"
+    frame_index: int = Field(ge=0, description="The driver's frame counter, from 0.")
+    device_time_s: float | None = Field(description="Backend/device timestamp, s, own domain.")
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    encoding: str = Field(description="'png' or 'jpeg'.")
+    dropped_before: int = Field(
+        default=0, ge=0, description="Frames inferred lost just before this one (timestamps)."
+    )
+
+
+class StreamStatus(BaseModel):
+    """One stream's counters since the session started."""
+
+    model_config = ConfigDict(extra="forbid")
+    stream: str
+    received: int = Field(ge=0)
+    rejected: int = Field(ge=0, description="Input the driver could not parse or refused.")
+    dropped: int = Field(ge=0, description="Samples the device sent that never arrived.")
+    queue_depth: int = Field(ge=0)
+    rate_hz: float = Field(ge=0.0, description="Receive rate over the last second.")
+    silent_s: float = Field(default=0.0, ge=0.0, description="Time since the last sample.")
+
+
+class RecorderStatus(Message):
+    """The recorder's ``/diagnostics`` message, once a second."""
+
+    schema_name: ClassVar[str] = "forcekit.RecorderStatus"
+    elapsed_s: float = Field(ge=0.0)
+    file_size_bytes: int = Field(ge=0)
+    streams: list[StreamStatus]
+    warnings: list[str] = Field(default_factory=list)
+
+
+#: Every JSON message model, by MCAP schema name.
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.schema_name: m
+    for m in (
+        WrenchSample,
+        JointState,
+        PoseSample,
+        TwistSample,
+        Jacobian,
+        FrameInfo,
+        RecorderStatus,
+    )
+}
+
+#: The schema name of camera images (protobuf, Foxglove's well-known schema).
+COMPRESSED_IMAGE_SCHEMA = "foxglove.CompressedImage"
