@@ -1,0 +1,311 @@
+"""Forward kinematics, body Jacobian and position inverse kinematics of the simulated PSM.
+
+The arm is the dVRK PSM in Craig's *modified* Denavit-Hartenberg convention, with the numbers
+of ``shared/reference/PSM.md`` (from the dVRK's ``psm.json`` and the two tool files). Link ``i``
+contributes ``Rx(alpha_i) · Tx(a_i) · Rz(theta_i) · Tz(d_i)``; a revolute joint adds its value to
+``theta``, the prismatic insertion adds its value to ``d``, and each joint's ``offset`` is added
+to the joint value first. The base frame's origin is the remote centre of motion (RCM): joints
+1-3 have no link lengths, so the shaft always passes through it.
+
+Joint vector (6): outer_yaw, outer_pitch, outer_insertion (m), outer_roll, wrist_pitch,
+wrist_yaw (rad). The tool-tip frame is the last DH frame times the tool-tip offset (a pure
+rotation to the vendor's convention: its z axis points along the jaws). Everything here works
+on whole arrays of joint vectors, ``(n, 6)``.
+
+The body Jacobian follows the dVRK (cisst) convention: ``[v; ω] = J_b · q̇`` with ``v`` the
+tip's linear velocity and ``ω`` its angular velocity, both expressed in the tool-tip frame;
+linear rows first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from acquisition.sim.errors import SimulationError
+from schemas.conditions import Tool
+
+F64 = npt.NDArray[np.float64]
+
+_HALF_PI = 0.5 * np.pi
+
+#: Frames as returned by ``frame_chain``: per frame (x axis, y axis, z axis, origin), each (n, 3).
+Chain = list[tuple[F64, F64, F64, F64]]
+
+#: Distance (m) from the RCM to where insertion is zero (joint 3's offset, sign included).
+INSERTION_OFFSET_M = -0.4318
+#: Shaft length (m) from the insertion frame to the wrist pitch axis (joint 4's d).
+SHAFT_D_M = 0.4162
+
+
+@dataclass(frozen=True)
+class ToolKinematics:
+    """The modified-DH table of the arm with one tool (joints 1-6), plus joint limits.
+
+    ``alpha``, ``a``, ``d``, ``offset`` are per joint; ``prismatic`` marks the insertion.
+    """
+
+    tool: Tool
+    alpha: tuple[float, ...]
+    a: tuple[float, ...]
+    d: tuple[float, ...]
+    offset: tuple[float, ...]
+    prismatic: tuple[bool, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    max_effort: tuple[float, ...]
+    """Joint effort limits (N·m; N for insertion), from the dVRK's configuration."""
+    jaw_max_effort: float
+    coupling: tuple[tuple[float, ...], ...]
+    """Actuator-to-joint coupling of roll, wrist pitch, wrist yaw, jaw (joint = C · actuator)."""
+
+    @property
+    def wrist_length_m(self) -> float:
+        """Pitch-to-yaw axis distance (m): joint 6's ``a``, the tool's wrist length."""
+        return self.a[5]
+
+
+_TIP_OFFSET = np.array(
+    [[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
+
+_COUPLING_T1 = (
+    (-1.5632, 0.0, 0.0, 0.0),
+    (0.0, 1.0186, 0.0, 0.0),
+    (0.0, -0.8306, 0.6089, 0.6089),
+    (0.0, 0.0, -1.2177, 1.2177),
+)
+_COUPLING_T2 = (
+    (-1.563233, 0.0, 0.0, 0.0),
+    (0.0, 1.000000, 0.0, 0.0),
+    (0.0, -0.630273, 0.457982, 0.457982),
+    (0.0, 0.0, -0.915964, 0.915964),
+)
+
+
+def tool_kinematics(tool: Tool) -> ToolKinematics:
+    """The PSM's DH table and limits with tool T1 (Cadiere) or T2 (Maryland bipolar)."""
+    wrist_a = {Tool.T1: 0.0091, Tool.T2: 0.0107}[tool]
+    roll = {Tool.T1: 4.538, Tool.T2: 4.451}[tool]
+    pitch = {Tool.T1: 1.396, Tool.T2: 1.222}[tool]
+    yaw = {Tool.T1: 1.396, Tool.T2: 1.571}[tool]
+    return ToolKinematics(
+        tool=tool,
+        alpha=(_HALF_PI, -_HALF_PI, _HALF_PI, 0.0, -_HALF_PI, -_HALF_PI),
+        a=(0.0, 0.0, 0.0, 0.0, 0.0, wrist_a),
+        d=(0.0, 0.0, 0.0, SHAFT_D_M, 0.0, 0.0),
+        offset=(_HALF_PI, -_HALF_PI, INSERTION_OFFSET_M, 0.0, -_HALF_PI, -_HALF_PI),
+        prismatic=(False, False, True, False, False, False),
+        lower=(-4.712, -0.925, 0.0, -roll, -pitch, -yaw),
+        upper=(4.712, 0.925, 0.24, roll, pitch, yaw),
+        max_effort=(4.97, 4.97, 14.81, 0.33, 0.25, 0.20),
+        jaw_max_effort={Tool.T1: 0.16, Tool.T2: 0.19}[tool],
+        coupling={Tool.T1: _COUPLING_T1, Tool.T2: _COUPLING_T2}[tool],
+    )
+
+
+def _as_joints(q: F64) -> F64:
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 6:
+        raise SimulationError(f"joint array: expected shape (n, 6), got {np.shape(q)}")
+    return arr
+
+
+def frame_chain(kin: ToolKinematics, q: F64) -> Chain:
+    """Frames 1..6 and the tip as (x axis, y axis, z axis, origin), each (n, 3), base frame.
+
+    Kept as separate contiguous column arrays: far faster than batched 4x4 products.
+    """
+    qq = _as_joints(q)
+    n = qq.shape[0]
+    cx = np.zeros((n, 3))
+    cy = np.zeros((n, 3))
+    cz = np.zeros((n, 3))
+    cx[:, 0] = 1.0
+    cy[:, 1] = 1.0
+    cz[:, 2] = 1.0
+    pos = np.zeros((n, 3))
+    out: Chain = []
+    for i in range(6):
+        value = qq[:, i] + kin.offset[i]
+        ca, sa = float(np.cos(kin.alpha[i])), float(np.sin(kin.alpha[i]))
+        # Rx(alpha) Tx(a) Rz(theta) Tz(d): B = R·Rx(alpha); R' = B·Rz(theta);
+        # p' = p + a·R[:, 0] + d·B[:, 2].
+        by = ca * cy + sa * cz
+        bz = ca * cz - sa * cy
+        if kin.a[i] != 0.0:
+            pos = pos + kin.a[i] * cx
+        if kin.prismatic[i]:
+            pos = pos + (kin.d[i] + value)[:, None] * bz
+            cy = by
+        else:
+            if kin.d[i] != 0.0:
+                pos = pos + kin.d[i] * bz
+            ct = np.cos(value)[:, None]
+            st = np.sin(value)[:, None]
+            cx, cy = ct * cx + st * by, ct * by - st * cx
+        cz = bz
+        out.append((cx, cy, cz, pos))
+    # Tool-tip offset: a pure rotation; its columns are signed permutations of R's.
+    cols = (cx, cy, cz)
+    tip_cols = []
+    for j in range(3):
+        k = int(np.flatnonzero(_TIP_OFFSET[:3, j])[0])
+        tip_cols.append(_TIP_OFFSET[k, j] * cols[k])
+    out.append((tip_cols[0], tip_cols[1], tip_cols[2], pos))
+    return out
+
+
+def link_frames(kin: ToolKinematics, q: F64) -> F64:
+    """Frames 1..6 and the tool tip in the base frame: ``(n, 7, 4, 4)`` homogeneous transforms."""
+    chain = frame_chain(kin, q)
+    n = chain[0][0].shape[0]
+    out = np.zeros((n, 7, 4, 4))
+    out[:, :, 3, 3] = 1.0
+    for i, (cx, cy, cz, pos) in enumerate(chain):
+        out[:, i, :3, 0] = cx
+        out[:, i, :3, 1] = cy
+        out[:, i, :3, 2] = cz
+        out[:, i, :3, 3] = pos
+    return out
+
+
+def forward(kin: ToolKinematics, q: F64) -> F64:
+    """Tool-tip poses in the PSM base frame: ``(n, 4, 4)``."""
+    chain = frame_chain(kin, q)
+    n = chain[6][3].shape[0]
+    out = np.zeros((n, 4, 4))
+    out[:, :3, :3] = tip_rotation(chain)
+    out[:, :3, 3] = chain[6][3]
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def body_jacobian(kin: ToolKinematics, q: F64, chain: Chain | None = None) -> F64:
+    """The body Jacobian ``(n, 6, 6)``: tip twist in the tool-tip frame, linear rows first.
+
+    ``chain`` (from ``frame_chain`` at the same ``q``) saves recomputing the frames.
+    """
+    fr = frame_chain(kin, q) if chain is None else chain
+    tx, ty, tz, p_tip = fr[6]
+    n = p_tip.shape[0]
+    body = np.zeros((n, 6, 6))
+    for i in range(6):
+        z, origin = fr[i][2], fr[i][3]
+        if kin.prismatic[i]:
+            lin = z
+        else:
+            lin = np.cross(z, p_tip - origin)
+            for r, axis in enumerate((tx, ty, tz)):
+                body[:, 3 + r, i] = np.einsum("ij,ij->i", axis, z)
+        for r, axis in enumerate((tx, ty, tz)):
+            body[:, r, i] = np.einsum("ij,ij->i", axis, lin)
+    return body
+
+
+def tip_rotation(chain: Chain) -> F64:
+    """Tool-tip rotations ``(n, 3, 3)`` (axes as columns, base frame) from a frame chain."""
+    tx, ty, tz, _ = chain[6]
+    return np.stack([tx, ty, tz], axis=2)
+
+
+def inverse_position(
+    kin: ToolKinematics,
+    tip_m: F64,
+    wrist: F64,
+    iterations: int = 12,
+) -> F64:
+    """Joints 1-3 that put the tool tip at ``tip_m`` (n, 3, base frame) for given wrist joints.
+
+    ``wrist`` is (n, 3): roll, wrist pitch, wrist yaw (rad), held as given. Solved by Newton
+    steps on the tip position, vectorised over all samples, from a straight-wrist guess
+    (a spherical-coordinate solution about the RCM). Returns the full joint array (n, 6).
+    Raises ``SimulationError`` if a target is unreachable or the solution leaves the joint limits.
+    """
+    target = np.asarray(tip_m, dtype=np.float64)
+    n = target.shape[0]
+    q = np.zeros((n, 6))
+    q[:, 3:] = wrist
+    # With a straight wrist the tip lies on the shaft at insertion + offset + shaft + wrist.
+    reach = np.linalg.norm(target, axis=1)
+    u = target / reach[:, None]
+    q[:, 2] = reach - (INSERTION_OFFSET_M + SHAFT_D_M + kin.wrist_length_m)
+    q[:, 0], q[:, 1] = _shaft_angles(u)
+    for _ in range(iterations):
+        chain = frame_chain(kin, q)
+        p_tip = chain[6][3]
+        err = target - p_tip
+        cols = []
+        for i in range(3):
+            z, origin = chain[i][2], chain[i][3]
+            cols.append(z if kin.prismatic[i] else np.cross(z, p_tip - origin))
+        jac = np.stack(cols, axis=2)
+        q[:, :3] += np.linalg.solve(jac, err[:, :, None])[:, :, 0]
+        if float(np.max(np.abs(err))) < 1e-10:
+            break
+    residual = np.linalg.norm(target - frame_chain(kin, q)[6][3], axis=1)
+    worst = float(residual.max()) if n else 0.0
+    if worst > 1e-7:
+        raise SimulationError(f"inverse kinematics ({kin.tool}): residual {worst:.2e} m")
+    low = np.asarray(kin.lower[:3])
+    high = np.asarray(kin.upper[:3])
+    if np.any(q[:, :3] < low) or np.any(q[:, :3] > high):
+        raise SimulationError(f"inverse kinematics ({kin.tool}): target outside joint limits")
+    return q
+
+
+def _shaft_angles(u: F64) -> tuple[F64, F64]:
+    """Outer yaw and pitch that point the insertion axis along unit vectors ``u`` (n, 3).
+
+    With this table the insertion axis is ``(sin q1 cos q2, -sin q2, -cos q1 cos q2)``.
+    """
+    q2 = -np.arcsin(np.clip(u[:, 1], -1.0, 1.0))
+    q1 = np.arctan2(u[:, 0], -u[:, 2])
+    return q1, q2
+
+
+def rotation_to_quaternion_xyzw(rot: F64) -> F64:
+    """Unit quaternions (x, y, z, w), w ≥ 0, of rotation matrices ``(n, 3, 3)``."""
+    r = np.asarray(rot, dtype=np.float64)
+    n = r.shape[0]
+    quat = np.empty((n, 4))
+    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    # Shepperd's method: pick the numerically largest of w, x, y, z per sample.
+    cand = np.stack([tr, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1)
+    best = np.argmax(cand, axis=1)
+    for k in range(4):
+        m = best == k
+        if not np.any(m):
+            continue
+        rk = r[m]
+        if k == 0:
+            s = np.sqrt(1.0 + tr[m]) * 2.0
+            w = 0.25 * s
+            x = (rk[:, 2, 1] - rk[:, 1, 2]) / s
+            y = (rk[:, 0, 2] - rk[:, 2, 0]) / s
+            z = (rk[:, 1, 0] - rk[:, 0, 1]) / s
+        elif k == 1:
+            s = np.sqrt(1.0 + rk[:, 0, 0] - rk[:, 1, 1] - rk[:, 2, 2]) * 2.0
+            w = (rk[:, 2, 1] - rk[:, 1, 2]) / s
+            x = 0.25 * s
+            y = (rk[:, 0, 1] + rk[:, 1, 0]) / s
+            z = (rk[:, 0, 2] + rk[:, 2, 0]) / s
+        elif k == 2:
+            s = np.sqrt(1.0 + rk[:, 1, 1] - rk[:, 0, 0] - rk[:, 2, 2]) * 2.0
+            w = (rk[:, 0, 2] - rk[:, 2, 0]) / s
+            x = (rk[:, 0, 1] + rk[:, 1, 0]) / s
+            y = 0.25 * s
+            z = (rk[:, 1, 2] + rk[:, 2, 1]) / s
+        else:
+            s = np.sqrt(1.0 + rk[:, 2, 2] - rk[:, 0, 0] - rk[:, 1, 1]) * 2.0
+            w = (rk[:, 1, 0] - rk[:, 0, 1]) / s
+            x = (rk[:, 0, 2] + rk[:, 2, 0]) / s
+            y = (rk[:, 1, 2] + rk[:, 2, 1]) / s
+            z = 0.25 * s
+        quat[m] = np.stack([x, y, z, w], axis=1)
+    quat *= np.where(quat[:, 3:4] < 0.0, -1.0, 1.0)
+    return quat
