@@ -211,6 +211,12 @@ def encode_frame(
     return bytes(buf)
 
 
+def simulated_latencies(clip: SimulatedClip) -> dict[str, float]:
+    """The rig's calibrated constant latencies, as a lab would have measured them."""
+    delay = clip.truth.parameters.get("camera_exposure_delay_s", 0.0)
+    return {"camera": float(delay)}
+
+
 def write_simulated_session(
     clip: SimulatedClip,
     path: Path,
@@ -233,6 +239,7 @@ def write_simulated_session(
         devices=dict(SIM_DEVICES),
         software_version=software_version(),
         simulated=True,
+        latency_s=simulated_latencies(clip),
     )
     streams: dict[str, tuple[np.ndarray, Iterator[bytes] | None]] = {
         topics.FORCE: (clip.force.host_receive_ns, _force_messages(clip)),

@@ -11,7 +11,7 @@ import re
 from enum import StrEnum
 from typing import Annotated, Any
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer
 
 
 class Configuration(StrEnum):
@@ -146,5 +146,9 @@ def _parse_clip(value: Any) -> Any:
     return value
 
 
-#: A field type that accepts either a ``ClipName`` or its string form.
-ClipField = Annotated[ClipName, BeforeValidator(_parse_clip)]
+#: A field type that accepts a ``ClipName`` or its string form and serialises as the string.
+ClipField = Annotated[
+    ClipName,
+    BeforeValidator(_parse_clip),
+    PlainSerializer(lambda c: c.name, return_type=str, when_used="always"),
+]

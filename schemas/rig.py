@@ -98,6 +98,9 @@ class CameraSettings(_Settings):
     height: Annotated[int, Field(gt=0)] = 540
     rate_hz: Annotated[float, Field(gt=0)] = 30.0
     encoding: Literal["png", "jpeg"] = "png"
+    latency_s: Annotated[float, Field(ge=0)] = Field(
+        default=0.0, description="Measured exposure-to-delivery latency of the camera, s."
+    )
     png_level: Annotated[int, Field(ge=0, le=9)] = 1
     jpeg_quality: Annotated[int, Field(ge=1, le=100)] = 95
 

@@ -98,6 +98,14 @@ class SessionInfo(_Model):
     devices: dict[str, DeviceInfo] = Field(default_factory=dict)
     software_version: str
     simulated: bool = False
+    latency_s: dict[str, float] = Field(
+        default_factory=dict,
+        description=(
+            "Known constant delivery latency per device (s), e.g. the camera's exposure and "
+            "read-out before transfer, measured once per rig. Receive times cannot tell a "
+            "constant latency from a clock offset, so curation subtracts it before fitting."
+        ),
+    )
 
     @property
     def condition(self) -> Condition:
