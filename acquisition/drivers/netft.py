@@ -1,0 +1,377 @@
+"""ATI Net F/T over RDT/UDP (PROTOCOLS.md), calibration from HTTP ``/netftapi2.xml`` or TCP
+49151 READCALINFO.
+
+Opening reads counts-per-unit, the RDT rate and buffer size from the device, writes
+``comrdtrate``/``comrdtbsiz`` through ``/comm.cgi`` where they differ from the rig settings
+(HTTP only), then starts real-time (buffer size 1) or buffered streaming. Each record becomes
+one ``WrenchSample`` (sensor frame, N and N·m) stamped with the host receive time.
+
+What the wire may do and what the driver does about it:
+
+- a datagram that is not a non-zero multiple of 36 bytes: counted in ``counters.rejected``;
+- a record whose ``ft_sequence`` does not advance (duplicate, out of order): rejected;
+- a jump in ``rdt_sequence``: the missing records are added to ``counters.dropped``;
+- ``rdt_sequence`` starting over while ``ft_sequence`` advances: a new stream (after a
+  restart), records missed before its first one are counted as dropped;
+- status bit 31: the record is kept, its status says so, and ``error_records`` counts it;
+- silence longer than ``silence_timeout_s``: the start request is sent again every
+  ``silence_timeout_s`` until data comes back (``restarts`` counts them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import http.client
+import ipaddress
+import socket
+import time
+import urllib.error
+import urllib.request
+from typing import ClassVar
+
+from acquisition.clock import HostClock
+from acquisition.drivers.base import Driver, Frame, Sample, register_driver
+from acquisition.drivers.rdt import (
+    CalInfoRequest,
+    CalInfoResponse,
+    NetFTConfig,
+    RdtCommand,
+    RdtDecodeError,
+    RdtRecord,
+    RdtRequest,
+    force_scale_to_n,
+    torque_scale_to_nm,
+    unpack_datagram,
+)
+from acquisition.errors import AcquisitionError, DeviceConnectionError, DeviceError
+from schemas.messages import WrenchSample
+from schemas.rig import NetFTSettings
+from schemas.session import DeviceInfo
+from schemas.topics import FORCE
+
+CALIBRATION_TIMEOUT_S = 1.0
+"""How long opening waits for the HTTP or TCP calibration to answer."""
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+"""UDP receive buffer asked of the OS: about 0.5 s of 7 kHz real-time datagrams."""
+MAX_DATAGRAMS_PER_READ = 256
+_MASK32 = 0xFFFFFFFF
+_HALF32 = 1 << 31
+
+XML_PATH = "/netftapi2.xml"
+SETTINGS_PATH = "/comm.cgi"
+XML_ATTACHMENT = "netft_netftapi2.xml"
+CALINFO_ATTACHMENT = "netft_readcalinfo.bin"
+
+
+@register_driver
+class NetFTDriver(Driver):
+    """An ATI Net F/T box: one ``/force_sensor/wrench`` sample per RDT record."""
+
+    name: ClassVar[str] = "netft"
+    device: ClassVar[str] = "force_sensor"
+    settings: NetFTSettings
+
+    def __init__(self, settings: NetFTSettings, clock: HostClock) -> None:
+        super().__init__(settings, clock)
+        self._sock: socket.socket | None = None
+        self._config: NetFTConfig | None = None
+        self._calibration: tuple[str, bytes] | None = None
+        self._force_scale = 1.0
+        self._torque_scale = 1.0
+        self._rate_hz = float(settings.rate_hz)
+        self._buffer_size = settings.buffer_size
+        self._silence_s = settings.silence_timeout_s
+        self._last_rdt: int | None = None
+        self._last_ft: int | None = None
+        self._last_data_s = 0.0
+        self._last_start_s = 0.0
+        self._restarts = 0
+        self._error_records = 0
+        self._silent = False
+        self._opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
+
+    # -- what it read ------------------------------------------------------------------------
+    def address(self) -> str:
+        return f"udp://{self.settings.host}:{self.settings.rdt_port}"
+
+    def calibration_address(self) -> str:
+        """Where the calibration is read from, as a URL."""
+        s = self.settings
+        if s.calibration_source == "tcp":
+            return f"tcp://{s.host}:{s.calibration_port}"
+        return f"http://{s.host}:{s.http_port}{XML_PATH}"
+
+    @property
+    def rate_hz(self) -> float:
+        """RDT output rate the device runs at (from the device), Hz."""
+        return self._rate_hz
+
+    @property
+    def buffer_size(self) -> int:
+        """Records per datagram the device sends."""
+        return self._buffer_size
+
+    @property
+    def counts_per_newton(self) -> float:
+        """Counts per N: the device's counts-per-force over its force unit, as read."""
+        return 1.0 / self._force_scale if self._force_scale else 0.0
+
+    @property
+    def restarts(self) -> int:
+        """Start requests re-sent because the device fell silent."""
+        return self._restarts
+
+    @property
+    def error_records(self) -> int:
+        """Records received with status bit 31 set (kept, flagged in their status)."""
+        return self._error_records
+
+    @property
+    def silent(self) -> bool:
+        """Whether the device has sent nothing for longer than the silence timeout."""
+        return self._silent
+
+    def device_info(self) -> DeviceInfo:
+        c = self._config
+        if c is None:
+            return DeviceInfo(driver=self.name, address=self.address())
+        return DeviceInfo(
+            driver=self.name,
+            address=self.address(),
+            serial=c.serial,
+            firmware=c.firmware,
+            model=c.product,
+        )
+
+    def attachments(self) -> dict[str, bytes]:
+        return dict([self._calibration]) if self._calibration else {}
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def _open(self) -> None:
+        s = self.settings
+        if s.calibration_source == "tcp":
+            self._read_tcp_calibration()
+        else:
+            self._read_http_settings()
+        # Slow or deeply buffered streams must not look silent between two datagrams.
+        self._silence_s = max(s.silence_timeout_s, 3.0 * self._buffer_size / self._rate_hz)
+        try:
+            remote = socket.gethostbyname(s.host)
+        except OSError as exc:
+            raise DeviceConnectionError(f"{self.describe()}: cannot resolve host: {exc}") from exc
+        local = "127.0.0.1" if ipaddress.ip_address(remote).is_loopback else "0.0.0.0"
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock = sock
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+            sock.bind((local, s.local_port))
+            # Connected: the OS passes only datagrams from the device's address and port.
+            sock.connect((remote, s.rdt_port))
+        except OSError as exc:
+            raise DeviceConnectionError(
+                f"{self.describe()}: cannot bind UDP {local}:{s.local_port}: {exc}"
+            ) from exc
+        self._start_stream()
+        if s.bias_on_start:
+            self.set_bias()
+
+    def _close(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is None:
+            return
+        with contextlib.suppress(OSError):  # the device may be gone; closing must succeed
+            sock.send(RdtRequest(RdtCommand.STOP).pack())
+        sock.close()
+
+    def set_bias(self) -> None:
+        """Ask the device to zero its software bias at the current reading (no answer comes)."""
+        self._send(RdtRequest(RdtCommand.SET_SOFTWARE_BIAS))
+
+    # -- calibration -------------------------------------------------------------------------
+    def _http_get(self, path: str) -> bytes:
+        s = self.settings
+        url = f"http://{s.host}:{s.http_port}{path}"
+        try:
+            with self._opener.open(url, timeout=CALIBRATION_TIMEOUT_S) as resp:
+                body: bytes = resp.read()
+                return body
+        except (urllib.error.URLError, http.client.HTTPException, OSError, ValueError) as exc:
+            reason = getattr(exc, "reason", exc)
+            raise DeviceConnectionError(
+                f"{self.device} ({self.name}): no answer from {url}: {reason}"
+            ) from exc
+
+    def _read_http_settings(self) -> None:
+        s = self.settings
+        raw = self._http_get(XML_PATH)
+        config = self._parse_xml(raw)
+        if config.rate_hz != s.rate_hz or config.buffer_size != s.buffer_size:
+            self._http_get(f"{SETTINGS_PATH}?comrdtrate={s.rate_hz}&comrdtbsiz={s.buffer_size}")
+            raw = self._http_get(XML_PATH)
+            config = self._parse_xml(raw)
+            if config.rate_hz != s.rate_hz or config.buffer_size != s.buffer_size:
+                raise DeviceError(
+                    f"{self.describe()}: device kept comrdtrate={config.rate_hz} "
+                    f"comrdtbsiz={config.buffer_size} after {SETTINGS_PATH} asked for "
+                    f"{s.rate_hz} and {s.buffer_size}"
+                )
+        try:
+            self._force_scale = force_scale_to_n(config.force_unit) / config.counts_per_force
+            self._torque_scale = torque_scale_to_nm(config.torque_unit) / config.counts_per_torque
+        except RdtDecodeError as exc:
+            raise DeviceError(f"{self.calibration_address()}: {exc}") from exc
+        self._config = config
+        self._calibration = (XML_ATTACHMENT, raw)
+        self._rate_hz = float(config.rate_hz)
+        self._buffer_size = config.buffer_size
+
+    def _parse_xml(self, raw: bytes) -> NetFTConfig:
+        try:
+            return NetFTConfig.unpack(raw)
+        except RdtDecodeError as exc:
+            raise DeviceError(f"{self.calibration_address()}: {exc}") from exc
+
+    def _read_tcp_calibration(self) -> None:
+        s = self.settings
+        where = self.calibration_address()
+        try:
+            with socket.create_connection(
+                (s.host, s.calibration_port), timeout=CALIBRATION_TIMEOUT_S
+            ) as conn:
+                conn.sendall(CalInfoRequest().pack())
+                raw = b""
+                while len(raw) < CalInfoResponse.SIZE:
+                    chunk = conn.recv(CalInfoResponse.SIZE - len(raw))
+                    if not chunk:
+                        break
+                    raw += chunk
+        except OSError as exc:
+            raise DeviceConnectionError(
+                f"{self.device} ({self.name}): no answer from {where}: {exc}"
+            ) from exc
+        try:
+            cal = CalInfoResponse.unpack(raw)
+            self._force_scale = force_scale_to_n(cal.force_unit) / cal.counts_per_force
+            self._torque_scale = torque_scale_to_nm(cal.torque_unit) / cal.counts_per_torque
+        except RdtDecodeError as exc:
+            raise DeviceError(f"{where}: {exc}") from exc
+        self._calibration = (CALINFO_ATTACHMENT, raw)
+        # READCALINFO says nothing of the RDT rate: the device is taken to run as configured.
+        self._rate_hz = float(s.rate_hz)
+        self._buffer_size = s.buffer_size
+
+    # -- streaming ---------------------------------------------------------------------------
+    def _send(self, request: RdtRequest) -> None:
+        if self._sock is None:
+            raise AcquisitionError(f"{self.describe()}: not open")
+        with contextlib.suppress(OSError):  # unreachable now; the silence watchdog keeps asking
+            self._sock.send(request.pack())
+
+    def _start_stream(self) -> None:
+        command = RdtCommand.START_REALTIME if self._buffer_size == 1 else RdtCommand.START_BUFFERED
+        self._send(RdtRequest(command, 0))
+        now = time.monotonic()
+        self._last_start_s = now
+        if not self._last_data_s:
+            self._last_data_s = now
+
+    def _silence_left_s(self, now_s: float) -> float:
+        """Seconds until the device counts as silent (0 or less: it is)."""
+        return self._silence_s - (now_s - max(self._last_data_s, self._last_start_s))
+
+    def _watch_silence(self, now_s: float) -> None:
+        """Re-send the start request if the device has been silent too long. Called only when
+        nothing is queued, so a reader that was busy does not mistake a backlog for silence."""
+        if self._silence_left_s(now_s) <= 0:
+            self._silent = True
+            self._restarts += 1
+            self._start_stream()
+
+    def _recv_datagram(self, wait_s: float) -> bytes | None:
+        sock = self._sock
+        if sock is None:
+            return None
+        try:
+            if wait_s > 0:
+                sock.settimeout(wait_s)
+            else:
+                sock.setblocking(False)
+            return sock.recv(65536)
+        except (BlockingIOError, TimeoutError, InterruptedError):
+            return None
+        except OSError:
+            # ICMP port unreachable (connection refused/reset) while the device is away.
+            return None
+
+    def _recv(self, timeout_s: float) -> list[Sample | Frame]:
+        out: list[Sample | Frame] = []
+        end_s = time.monotonic() + max(0.0, timeout_s)
+        datagrams = 0
+        while datagrams < MAX_DATAGRAMS_PER_READ:
+            now = time.monotonic()
+            wait = 0.0 if out else min(end_s - now, self._silence_left_s(now))
+            data = self._recv_datagram(wait)
+            if data is None:
+                self._watch_silence(time.monotonic())
+                if out or time.monotonic() >= end_s:
+                    break
+                continue
+            datagrams += 1
+            out.extend(self.parse_datagram(data, self.clock.now_ns()))
+        return out
+
+    def parse_datagram(self, data: bytes, host_time_ns: int) -> list[Sample]:
+        """Samples of one datagram received at ``host_time_ns``, updating the counters and the
+        sequence checks; malformed input is counted as rejected, never raised."""
+        out: list[Sample] = []
+        try:
+            records = unpack_datagram(data)
+        except RdtDecodeError:
+            self.counters.add(rejected=1)
+            return out
+        received = rejected = dropped = 0
+        for record in records:
+            verdict = self._sequence_check(record)
+            if verdict < 0:
+                rejected += 1
+                continue
+            dropped += verdict
+            received += 1
+            out.append(self._sample(record, host_time_ns))
+        if received:
+            self._last_data_s = time.monotonic()
+            self._silent = False
+        self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        return out
+
+    def _sequence_check(self, r: RdtRecord) -> int:
+        """-1 to reject the record, else how many records went missing before it."""
+        last_rdt, last_ft = self._last_rdt, self._last_ft
+        if last_rdt is None or last_ft is None:
+            missed = 0
+        else:
+            d_ft = (r.ft_sequence - last_ft) & _MASK32
+            if d_ft == 0 or d_ft >= _HALF32:
+                return -1  # a duplicate or a late record: the sensor's counter did not advance
+            d_rdt = (r.rdt_sequence - last_rdt) & _MASK32
+            # rdt_sequence going back while ft_sequence advances: a new stream (restart).
+            missed = d_rdt - 1 if 0 < d_rdt < _HALF32 else max(0, r.rdt_sequence - 1)
+        self._last_rdt, self._last_ft = r.rdt_sequence, r.ft_sequence
+        return missed
+
+    def _sample(self, r: RdtRecord, host_time_ns: int) -> Sample:
+        c = r.counts
+        fs, ts = self._force_scale, self._torque_scale
+        if r.is_error:
+            self._error_records += 1
+        # Built without re-validation: every field comes typed from the struct codec.
+        message = WrenchSample.model_construct(
+            frame_id="sensor",
+            device_time_s=r.ft_sequence / self._rate_hz,
+            force_n=[c[0] * fs, c[1] * fs, c[2] * fs],
+            torque_nm=[c[3] * ts, c[4] * ts, c[5] * ts],
+            rdt_sequence=r.rdt_sequence,
+            ft_sequence=r.ft_sequence,
+            status=r.status,
+        )
+        return Sample(FORCE, message, host_time_ns, r.rdt_sequence)
