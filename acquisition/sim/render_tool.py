@@ -1,0 +1,482 @@
+"""The instrument as the camera sees it: shaft, wrist, jaws and the shadow they cast.
+
+The shaft runs from the wrist through the remote centre of motion and out of the frame; the
+jaws open symmetrically by the jaw angle about the tip frame's x axis. T1 (Cadiere forceps) has
+broad, straight, fenestrated jaws; T2 (Maryland bipolar forceps) narrow jaws that curve to one
+side. The shadow is cast by the lamp onto the tissue plane; it widens and fades along the shaft
+as the shaft rises (the lamp is not a point), and is sharp where the jaws touch.
+
+Stage frame (m) throughout; ``SceneState.tip_position_m`` is the centre of the jaws, and the
+tip frame's column 2 points along the jaws, from the wrist to their tips. The geometry is built
+once per frame (``tool_pose``) and shared by the shadow and the tool.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from acquisition.sim.clip import SceneState
+from acquisition.sim.render_view import LAMP_POSITION_M, NEAR_M, PinholeView
+from schemas.conditions import Tool
+
+F64 = npt.NDArray[np.float64]
+I32 = npt.NDArray[np.int32]
+U8 = npt.NDArray[np.uint8]
+
+#: Fixed-point bits of the polygon vertices handed to OpenCV (sub-pixel edges).
+_SHIFT = 4
+_ONE = float(1 << _SHIFT)
+#: How much the shadow darkens the surface under it (the lamp's share of the light there).
+SHADOW_STRENGTH = 0.55
+#: The lamp's apparent size (m): the shadow's penumbra grows by this times height / lamp height.
+LAMP_SIZE_M = 0.03
+#: Strength of the room's fill light on the instrument, which comes from about the camera.
+FILL = 0.45
+#: Length (m) of the steel collar at the shaft's distal end.
+COLLAR_LENGTH_M = 0.004
+#: Length (m) of shaft drawn beyond the wrist: far enough to leave any view of the rig.
+SHAFT_LENGTH_M = 0.40
+
+
+@dataclass(frozen=True)
+class ToolShape:
+    """Dimensions (m) of one instrument's distal end."""
+
+    shaft_radius_m: float
+    clevis_radius_m: float
+    wrist_length_m: float
+    """From the shaft's end (wrist pitch axis) to the jaws' pivot (the PSM's joint-6 ``a``)."""
+    jaw_length_m: float
+    jaw_width_base_m: float
+    jaw_width_tip_m: float
+    jaw_thickness_m: float
+    jaw_curve_m: float
+    """Sideways deflection of the jaw tips along the tip frame's x axis (Maryland's curve)."""
+    fenestrated: bool
+    segments: int
+    """Pieces each jaw is drawn in (more for a curved jaw)."""
+
+
+TOOL_SHAPES: dict[Tool, ToolShape] = {
+    Tool.T1: ToolShape(
+        shaft_radius_m=0.0042,
+        clevis_radius_m=0.0030,
+        wrist_length_m=0.0091,
+        jaw_length_m=0.0140,
+        jaw_width_base_m=0.0044,
+        jaw_width_tip_m=0.0034,
+        jaw_thickness_m=0.0015,
+        jaw_curve_m=0.0,
+        fenestrated=True,
+        segments=4,
+    ),
+    Tool.T2: ToolShape(
+        shaft_radius_m=0.0042,
+        clevis_radius_m=0.0027,
+        wrist_length_m=0.0107,
+        jaw_length_m=0.0125,
+        jaw_width_base_m=0.0022,
+        jaw_width_tip_m=0.0008,
+        jaw_thickness_m=0.0014,
+        jaw_curve_m=0.0030,
+        fenestrated=False,
+        segments=6,
+    ),
+}
+
+#: Colours (BGR, 0-255): a black anodised shaft, a steel wrist and steel jaws.
+_SHAFT_BGR = np.array([52.0, 50.0, 48.0])
+_STEEL_BGR = np.array([172.0, 170.0, 165.0])
+_JAW_BGR = np.array([176.0, 174.0, 170.0])
+
+
+def _cross(a: F64, b: F64) -> F64:
+    """Cross product of two 3-vectors (``np.cross`` costs more than the product here)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _unit(v: F64) -> F64:
+    n = math.sqrt(float(v @ v))
+    return v / n if n > 1e-12 else v
+
+
+@dataclass(frozen=True)
+class ToolPose:
+    """The instrument's geometry for one scene (stage frame, m)."""
+
+    shape: ToolShape
+    pivot: F64
+    """(3,) the jaws' pivot."""
+    wrist: F64
+    """(3,) the shaft's distal end."""
+    shaft_dir: F64
+    """(3,) unit vector from the wrist toward the RCM and beyond."""
+    jaw_corners: F64
+    """(2 · segments, 8, 3) each jaw piece as a box; the first ``segments`` are one jaw."""
+    jaw_normals: F64
+    """(2 · segments, 3) each piece's blade normal."""
+    windows: F64
+    """(2, 4, 3) the fenestra of each jaw, or (0, 4, 3)."""
+
+
+def tool_pose(scene: SceneState) -> ToolPose:
+    """The instrument's geometry in ``scene``."""
+    shape = TOOL_SHAPES[scene.tool]
+    rot = np.asarray(scene.tip_rotation, np.float64).reshape(3, 3)
+    tip = np.asarray(scene.tip_position_m, np.float64).reshape(3)
+    x_axis, y_axis, z_axis = _unit(rot[:, 0]), _unit(rot[:, 1]), _unit(rot[:, 2])
+    pivot = tip - 0.5 * shape.jaw_length_m * z_axis
+    rcm = np.asarray(scene.rcm_position_m, np.float64).reshape(3)
+    to_rcm = rcm - pivot
+    shaft_dir = _unit(to_rcm) if float(to_rcm @ to_rcm) > 1e-12 else -z_axis
+    wrist = pivot + shape.wrist_length_m * shaft_dir
+    half = 0.5 * float(np.clip(scene.jaw_angle_rad, 0.0, np.pi / 2))
+
+    n = shape.segments
+    ts = np.linspace(0.0, 1.0, n + 1)
+    width = shape.jaw_width_base_m + (shape.jaw_width_tip_m - shape.jaw_width_base_m) * ts
+    tip_round = np.clip((ts - 0.8) / 0.2, 0.0, 1.0)
+    width = width * (1.0 - 0.55 * tip_round**2)
+    curve = shape.jaw_curve_m * ts**2
+    corners = []
+    normals = []
+    windows = []
+    th = 0.5 * shape.jaw_thickness_m
+    for side in (-1.0, 1.0):
+        direction = math.cos(half) * z_axis + side * math.sin(half) * y_axis
+        normal = _unit(_cross(direction, x_axis))
+        if float(normal @ y_axis) * side < 0:
+            normal = -normal
+        base = pivot + normal * th
+        centre = base + np.outer(ts * shape.jaw_length_m, direction) + np.outer(curve, x_axis)
+        # (n + 1, 4, 3): the four edges of the cross-section at each station.
+        w = 0.5 * width[:, None]
+        ring = np.stack(
+            [
+                centre - w * x_axis - th * normal,
+                centre - w * x_axis + th * normal,
+                centre + w * x_axis - th * normal,
+                centre + w * x_axis + th * normal,
+            ],
+            axis=1,
+        )
+        corners.append(np.concatenate([ring[:-1], ring[1:]], axis=1))
+        normals.append(np.repeat(normal[None, :], n, axis=0))
+        if shape.fenestrated:
+            hw = 0.24 * shape.jaw_width_base_m
+            p0 = base + direction * (0.28 * shape.jaw_length_m)
+            p1 = base + direction * (0.76 * shape.jaw_length_m)
+            windows.append(
+                np.stack(
+                    [
+                        p0 - x_axis * hw,
+                        p1 - x_axis * hw * 0.8,
+                        p1 + x_axis * hw * 0.8,
+                        p0 + x_axis * hw,
+                    ]
+                )
+            )
+    return ToolPose(
+        shape=shape,
+        pivot=pivot,
+        wrist=wrist,
+        shaft_dir=shaft_dir,
+        jaw_corners=np.concatenate(corners, axis=0),
+        jaw_normals=np.concatenate(normals, axis=0),
+        windows=np.array(windows).reshape(-1, 4, 3),
+    )
+
+
+def _fixed(px: F64) -> I32:
+    return np.round(px * _ONE).astype(np.int32).reshape(-1, 1, 2)
+
+
+def _clip_segment(view: PinholeView, a: F64, b: F64, margin_m: float) -> tuple[F64, F64] | None:
+    """The part of segment a→b at least ``NEAR_M + margin_m`` in front of the camera."""
+    za, zb = view.to_camera(np.stack([a, b]))[:, 2]
+    near = NEAR_M + margin_m
+    if za < near and zb < near:
+        return None
+    if za < near:
+        a = a + (b - a) * ((near - za) / (zb - za))
+    elif zb < near:
+        b = b + (a - b) * ((near - zb) / (za - zb))
+    return a, b
+
+
+def _lit(
+    colour: F64,
+    normals: F64,
+    point: F64,
+    eye: F64,
+    specular: float,
+    shininess: float,
+    ambient: float = 0.32,
+    axis: F64 | None = None,
+) -> F64:
+    """Colours (n, 3) of facets with unit ``normals`` (n, 3) near ``point``: Lambert + Blinn.
+
+    Besides the lamp, the room's light comes from about where the camera is (a fill light of
+    ``FILL`` strength), so the instrument's side that faces the camera is never black. For a
+    cylinder along ``axis`` a highlight uses its half vector's part across the axis, so that a
+    shaft shows its highlight as a line along its length, as a real one does.
+    """
+    to_lamp = _unit(LAMP_POSITION_M - point)
+    to_eye = _unit(eye - point)
+    diffuse = ambient + 0.78 * np.clip(normals @ to_lamp, 0.0, 1.0)
+    diffuse = diffuse + FILL * np.clip(normals @ to_eye, 0.0, 1.0)
+    spec = np.zeros(normals.shape[0])
+    for light, weight in ((to_lamp, 1.0), (to_eye, FILL)):
+        half = _unit(light + to_eye)
+        gain = 1.0
+        if axis is not None:
+            across = half - float(half @ axis) * axis
+            gain = float(across @ across)
+            half = _unit(across)
+        spec = spec + weight * specular * gain * np.clip(normals @ half, 0.0, 1.0) ** shininess
+    out: F64 = np.clip(colour[None, :] * diffuse[:, None] + 255.0 * spec[:, None], 0, 255)
+    return out
+
+
+def _draw_cylinder(
+    img: U8,
+    view: PinholeView,
+    a: F64,
+    b: F64,
+    radius_m: float,
+    colour: F64,
+    specular: float,
+    strips: int,
+    ambient: float,
+) -> None:
+    """A shaded cylinder a→b as strips facing the camera, with anti-aliased silhouette edges."""
+    seg = _clip_segment(view, a, b, radius_m)
+    if seg is None:
+        return
+    a, b = seg
+    axis = _unit(b - a)
+    eye = view.position_m
+    mid = 0.5 * (a + b)
+    side = _unit(_cross(axis, eye - mid))
+    toward = _unit(_cross(side, axis))
+    edges = np.linspace(-np.pi / 2, np.pi / 2, strips + 1)
+    pad = 0.15 * (edges[1] - edges[0])
+    t0 = np.maximum(edges[:-1] - pad, -np.pi / 2)
+    t1 = np.minimum(edges[1:] + pad, np.pi / 2)
+    o0 = radius_m * (np.sin(t0)[:, None] * side + np.cos(t0)[:, None] * toward)
+    o1 = radius_m * (np.sin(t1)[:, None] * side + np.cos(t1)[:, None] * toward)
+    quads = np.stack([a + o0, a + o1, b + o1, b + o0], axis=1)  # (strips, 4, 3)
+    px = view.project(quads.reshape(-1, 3)).reshape(strips, 4, 2)
+    tm = 0.5 * (edges[:-1] + edges[1:])
+    normals = np.sin(tm)[:, None] * side + np.cos(tm)[:, None] * toward
+    colours = _lit(colour, normals, mid, eye, specular, 24.0, ambient, axis)
+    for k in range(strips):
+        c = colours[k]
+        cv2.fillConvexPoly(img, _fixed(px[k]), (c[0], c[1], c[2]), cv2.LINE_8, _SHIFT)
+    rims = view.project(
+        np.stack(
+            [a - radius_m * side, b - radius_m * side, a + radius_m * side, b + radius_m * side]
+        )
+    )
+    p = np.round(rims * _ONE).astype(np.int64)
+    for i, c in ((0, colours[0]), (2, colours[-1])):
+        p0 = (int(p[i, 0]), int(p[i, 1]))
+        p1 = (int(p[i + 1, 0]), int(p[i + 1, 1]))
+        cv2.line(img, p0, p1, (c[0], c[1], c[2]), 1, cv2.LINE_AA, _SHIFT)
+
+
+def draw_tool(
+    img: U8, view: PinholeView, pose: ToolPose, buried: npt.NDArray[np.bool_] | None = None
+) -> None:
+    """Draw the instrument over ``img`` (H, W, 3 BGR, in place).
+
+    ``buried`` (one flag per jaw piece) marks pieces sunk below the pressed surface, which the
+    tissue hides: a deeper press buries more of the jaws, as on the rig.
+    """
+    shape = pose.shape
+    eye = view.position_m
+    under: tuple[U8, int, int] | None = None
+    if pose.windows.shape[0]:
+        # What the fenestrae will show: a copy of the image under them, taken before drawing.
+        wpx = view.project(pose.windows.reshape(-1, 3))
+        x0 = max(0, math.floor(float(wpx[:, 0].min())))
+        y0 = max(0, math.floor(float(wpx[:, 1].min())))
+        x1 = min(img.shape[1], math.ceil(float(wpx[:, 0].max())) + 1)
+        y1 = min(img.shape[0], math.ceil(float(wpx[:, 1].max())) + 1)
+        if x1 > x0 and y1 > y0:
+            under = (img[y0:y1, x0:x1].copy(), x0, y0)
+    centres = pose.jaw_corners.mean(axis=1)
+    dist = np.sqrt(((centres - eye) ** 2).sum(axis=1))
+    # Painter's order: the parts farther from the camera first.
+    parts: list[tuple[float, int]] = [(float(d), i) for i, d in enumerate(dist)]
+    pivot_d = math.sqrt(float((pose.pivot - eye) @ (pose.pivot - eye)))
+    parts.append((pivot_d - 1e-4, -1))  # the wrist
+    shaft_ref = pose.wrist + 0.01 * pose.shaft_dir - eye
+    parts.append((math.sqrt(float(shaft_ref @ shaft_ref)), -2))  # the shaft
+    parts.sort(key=lambda p: -p[0])
+
+    cam_z = view.to_camera(pose.jaw_corners.reshape(-1, 3))[:, 2].reshape(-1, 8)
+    jaw_px = view.project(pose.jaw_corners.reshape(-1, 3)).reshape(-1, 8, 2)
+    facing = np.where(
+        (np.sum(pose.jaw_normals * (eye - centres), axis=1) > 0)[:, None],
+        pose.jaw_normals,
+        -pose.jaw_normals,
+    )
+    jaw_colours = _lit(_JAW_BGR, facing, pose.pivot, eye, 0.45, 6.0, ambient=0.4)
+    n = shape.segments
+    for _, i in parts:
+        if i == -2:
+            far = pose.wrist + SHAFT_LENGTH_M * pose.shaft_dir
+            _draw_cylinder(
+                img, view, pose.wrist, far, shape.shaft_radius_m, _SHAFT_BGR, 0.30, 11, 0.3
+            )
+            # The steel collar at the shaft's distal end, where the wrist's cables enter.
+            collar = pose.wrist + COLLAR_LENGTH_M * pose.shaft_dir
+            _draw_cylinder(
+                img, view, pose.wrist, collar, shape.shaft_radius_m, _STEEL_BGR, 0.5, 7, 0.35
+            )
+        elif i == -1:
+            _draw_cylinder(
+                img, view, pose.pivot, pose.wrist, shape.clevis_radius_m, _STEEL_BGR, 0.5, 6, 0.35
+            )
+        else:
+            if float(cam_z[i].min()) < NEAR_M or (buried is not None and buried[i]):
+                continue
+            hull = cv2.convexHull(_fixed(jaw_px[i]))
+            c = jaw_colours[i]
+            cv2.fillConvexPoly(img, hull, (c[0], c[1], c[2]), cv2.LINE_AA, _SHIFT)
+            if under is not None and i % n == n - 1:
+                _cut_window(img, under, view, pose.windows[i // n])
+
+
+def _cut_window(img: U8, under: tuple[U8, int, int], view: PinholeView, window: F64) -> None:
+    """Show what lies behind a jaw's fenestra (darkened by the window's walls); ``under`` is a
+    patch of the image before the tool was drawn and its top-left corner."""
+    patch, ux, uy = under
+    px = view.project(window)
+    x0 = max(ux, math.floor(float(px[:, 0].min())))
+    y0 = max(uy, math.floor(float(px[:, 1].min())))
+    x1 = min(ux + patch.shape[1], math.ceil(float(px[:, 0].max())) + 1)
+    y1 = min(uy + patch.shape[0], math.ceil(float(px[:, 1].max())) + 1)
+    if x1 - x0 < 1 or y1 - y0 < 1:
+        return
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillConvexPoly(mask, _fixed(px - np.array([x0, y0])), 255, cv2.LINE_AA, _SHIFT)
+    alpha = (mask.astype(np.float32) * (0.85 / 255.0))[..., None]
+    roi = img[y0:y1, x0:x1].astype(np.float32)
+    behind = patch[y0 - uy : y1 - uy, x0 - ux : x1 - ux].astype(np.float32) * 0.7
+    img[y0:y1, x0:x1] = (roi + alpha * (behind - roi) + 0.5).astype(np.uint8)
+
+
+def _on_plane(points: F64) -> F64:
+    """Points (..., 3) cast from the lamp onto the plane z = 0 (points below it stay put)."""
+    lamp = LAMP_POSITION_M
+    z = np.clip(points[..., 2], 0.0, lamp[2] * 0.8)
+    scale = lamp[2] / (lamp[2] - z)
+    out: F64 = lamp + (points - lamp) * scale[..., None]
+    out[..., 2] = 0.0
+    return out
+
+
+def buried_pieces(
+    pose: ToolPose, surface_height_m: Callable[[F64, F64], F64]
+) -> npt.NDArray[np.bool_]:
+    """Which jaw pieces lie wholly below the surface, whose height (m) at stage (x, y) is
+    ``surface_height_m(x, y)``; a margin of a fifth of the jaw's thickness keeps pieces that
+    only touch it."""
+    corners = pose.jaw_corners
+    h = surface_height_m(corners[..., 0], corners[..., 1])
+    margin = 0.2 * pose.shape.jaw_thickness_m
+    below: npt.NDArray[np.bool_] = np.all(corners[..., 2] < h - margin, axis=1)
+    return below
+
+
+def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
+    """Darken ``img`` (in place) where the instrument shadows the tissue and platform."""
+    shape = pose.shape
+    scale = 4 if view.width >= 480 else (2 if view.width >= 240 else 1)
+    sw, sh = -(-view.width // scale), -(-view.height // scale)
+    lamp_z = float(LAMP_POSITION_M[2])
+    # The shaft: pieces along it, each wider (penumbra) and fainter than the one below.
+    top = 0.6 * lamp_z
+    length = SHAFT_LENGTH_M
+    if pose.shaft_dir[2] > 1e-6:
+        length = min(length, max(0.0, (top - pose.wrist[2]) / pose.shaft_dir[2]))
+    polys: list[tuple[F64, int]] = []
+    stations = pose.wrist + np.outer(np.linspace(0.0, length, 7), pose.shaft_dir)
+    cast = _on_plane(stations)
+    along = cast[-1] - cast[0]
+    perp = np.array([-along[1], along[0], 0.0])
+    perp = _unit(perp) if float(perp @ perp) > 1e-12 else np.array([1.0, 0.0, 0.0])
+    heights = np.clip(stations[:, 2], 0.0, None)
+    penumbra = LAMP_SIZE_M * heights / (lamp_z - heights)
+    half_w = shape.shaft_radius_m + 0.5 * penumbra
+    darkness = shape.shaft_radius_m / half_w
+    for k in range(len(stations) - 1):
+        quad = np.stack(
+            [
+                cast[k] - perp * half_w[k],
+                cast[k + 1] - perp * half_w[k + 1],
+                cast[k + 1] + perp * half_w[k + 1],
+                cast[k] + perp * half_w[k],
+            ]
+        )
+        polys.append((quad, round(255 * 0.5 * (darkness[k] + darkness[k + 1]))))
+    wrist_dir = _unit(pose.wrist - pose.pivot)
+    wrist_perp = _unit(_cross(wrist_dir, LAMP_POSITION_M - pose.pivot))
+    r = shape.clevis_radius_m
+    wrist_box = np.stack(
+        [pose.pivot + wrist_perp * r, pose.pivot - wrist_perp * r,
+         pose.wrist + wrist_perp * r, pose.wrist - wrist_perp * r]
+    )  # fmt: skip
+    polys.append((_on_plane(wrist_box), 255))
+    for box in _on_plane(pose.jaw_corners):
+        polys.append((box, 255))
+
+    mask = np.zeros((sh, sw), np.uint8)
+    drawn = False
+    # Project every polygon's points at once; then fill them one by one.
+    points = np.concatenate([poly for poly, _ in polys], axis=0)
+    depth = view.to_camera(points)[:, 2]
+    pixels = (view.project(points) + 0.5) / scale - 0.5
+    start = 0
+    for poly, value in polys:
+        end = start + poly.shape[0]
+        px = pixels[start:end]
+        visible = float(depth[start:end].min()) >= NEAR_M and float(np.abs(px).max()) < 1e5
+        start = end
+        if not visible:
+            continue
+        hull = cv2.convexHull(_fixed(px))
+        cv2.fillConvexPoly(mask, hull, value, cv2.LINE_AA, _SHIFT)
+        drawn = True
+    if not drawn:
+        return
+    px_per_m = view.focal_px / math.sqrt(float(view.position_m @ view.position_m)) / scale
+    soft = np.asarray(cv2.GaussianBlur(mask, (0, 0), max(0.4, 0.0012 * px_per_m)), np.uint8)
+    ys, xs = np.nonzero(soft > 2)
+    if ys.size == 0:
+        return
+    y0, y1 = int(ys.min()), int(ys.max()) + 1
+    x0, x1 = int(xs.min()), int(xs.max()) + 1
+    fy0, fy1 = y0 * scale, min(view.height, y1 * scale)
+    fx0, fx1 = x0 * scale, min(view.width, x1 * scale)
+    if fy1 <= fy0 or fx1 <= fx0:
+        return
+    # Upsample the shadow's box, mapped pixel-centre to pixel-centre.
+    up = cv2.resize(
+        soft[y0:y1, x0:x1], ((x1 - x0) * scale, (y1 - y0) * scale), interpolation=cv2.INTER_LINEAR
+    )[: fy1 - fy0, : fx1 - fx0]
+    factor = (255 - ((up.astype(np.uint16) * round(SHADOW_STRENGTH * 256)) >> 8)).astype(np.uint8)
+    roi = img[fy0:fy1, fx0:fx1]
+    img[fy0:fy1, fx0:fx1] = cv2.multiply(
+        roi, cv2.cvtColor(factor, cv2.COLOR_GRAY2BGR), scale=1.0 / 255.0
+    )

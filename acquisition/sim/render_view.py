@@ -1,0 +1,165 @@
+"""The simulated camera's geometry and light: a pinhole view of the stage, and one lamp.
+
+Frames: points are in the stage frame (m; origin at the undeformed tissue's top-surface centre,
+x along the long side, y along the short side, z up). The camera's optical frame follows OpenCV:
+x right, y down, z forward. Pixel coordinates put pixel centres at whole numbers (OpenCV's
+drawing convention), so the principal point of a W×H image is ((W − 1)/2, (H − 1)/2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+FloatArray = npt.NDArray[np.floating[Any]]
+
+#: The lamp over the rig (stage frame, m): 40° up, to the +y side and a little beyond the tissue,
+#: so that a dimple's two walls light unevenly (one bright, one dark: it reads as a hollow) and
+#: the tool casts its shadow sideways, where the camera sees it touch the tip on contact.
+LAMP_POSITION_M = np.array([0.15, 0.30, 0.30])
+#: Lighting: ambient and diffuse weights (sum about 1 on a flat, lit surface).
+AMBIENT = 0.38
+DIFFUSE = 0.70
+#: Closest distance (m) in front of the camera that is drawn; the tool's shaft is clipped there.
+NEAR_M = 0.02
+
+
+def look_at(eye_m: F64, target_m: F64) -> F64:
+    """Camera axes (columns x, y, z of the optical frame) in the stage frame, for a camera at
+    ``eye_m`` looking at ``target_m`` with the image's up toward stage +z (no roll)."""
+    z = target_m - eye_m
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, np.array([0.0, 0.0, 1.0]))
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=1)
+
+
+def rotation_to_quaternion_xyzw(rotation: F64) -> list[float]:
+    """Quaternion (x, y, z, w) of a proper rotation matrix, with w ≥ 0."""
+    m = rotation
+    trace = float(m[0, 0] + m[1, 1] + m[2, 2])
+    if trace > 0.0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+    quat = np.array(q, dtype=np.float64)
+    quat /= np.linalg.norm(quat)
+    if quat[3] < 0:
+        quat = -quat
+    return [float(v) for v in quat]
+
+
+@dataclass(frozen=True)
+class PinholeView:
+    """A pinhole camera at ``position_m`` with optical axes ``rotation`` (columns, stage frame)."""
+
+    width: int
+    height: int
+    focal_px: float
+    position_m: F64
+    rotation: F64
+
+    @property
+    def principal_px(self) -> tuple[float, float]:
+        return ((self.width - 1) / 2.0, (self.height - 1) / 2.0)
+
+    @property
+    def intrinsics(self) -> F64:
+        """The 3×3 camera matrix K."""
+        cx, cy = self.principal_px
+        f = self.focal_px
+        return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+
+    def to_camera(self, points_m: F64) -> F64:
+        """Stage-frame points (..., 3) in the optical frame (..., 3)."""
+        return (points_m - self.position_m) @ self.rotation
+
+    def project(self, points_m: F64) -> F64:
+        """Pixel coordinates (..., 2) of stage-frame points (..., 3) in front of the camera."""
+        cam = self.to_camera(points_m)
+        z = np.maximum(cam[..., 2], NEAR_M)
+        cx, cy = self.principal_px
+        u = self.focal_px * cam[..., 0] / z + cx
+        v = self.focal_px * cam[..., 1] / z + cy
+        return np.stack([u, v], axis=-1)
+
+    def plane_homography(self, z_m: float = 0.0) -> F64:
+        """The 3×3 homography from stage (x, y, 1) on the plane z = ``z_m`` to pixels."""
+        m = self.rotation.T
+        t = -m @ self.position_m + m[:, 2] * z_m
+        return self.intrinsics @ np.stack([m[:, 0], m[:, 1], t], axis=1)
+
+    def rays(self, u_px: F64, v_px: F64) -> F64:
+        """Unit ray directions (..., 3) in the stage frame through pixels (u, v)."""
+        cx, cy = self.principal_px
+        d_cam = np.stack(
+            [(u_px - cx) / self.focal_px, (v_px - cy) / self.focal_px, np.ones_like(u_px)],
+            axis=-1,
+        )
+        d = d_cam @ self.rotation.T
+        norm: F64 = np.linalg.norm(d, axis=-1, keepdims=True)
+        return d / norm
+
+
+def shade(
+    points_m: FloatArray, normals: FloatArray, view_pos_m: F64, specular: float, shininess: float
+) -> tuple[FloatArray, FloatArray]:
+    """Diffuse factor and specular term at surface points (..., 3) with unit ``normals``.
+
+    Lambert plus a Blinn-Phong lobe from ``LAMP_POSITION_M``; the same formula lights the flat
+    tissue in the static image and the deformed patch, so the two join without a seam.
+    """
+    return shade_xyz(
+        (points_m[..., 0], points_m[..., 1], points_m[..., 2]),
+        (normals[..., 0], normals[..., 1], normals[..., 2]),
+        view_pos_m,
+        specular,
+        shininess,
+    )
+
+
+def shade_xyz(
+    points_m: tuple[FloatArray, FloatArray, FloatArray],
+    normals: tuple[FloatArray, FloatArray, FloatArray],
+    view_pos_m: F64,
+    specular: float,
+    shininess: float,
+) -> tuple[FloatArray, FloatArray]:
+    """``shade`` on points and unit normals given as separate x, y, z arrays (fewer
+    temporaries); computes in the arrays' precision."""
+    x, y, z = points_m
+    nx, ny, nz = normals
+    lx = float(LAMP_POSITION_M[0]) - x
+    ly = float(LAMP_POSITION_M[1]) - y
+    lz = float(LAMP_POSITION_M[2]) - z
+    inv = 1.0 / np.sqrt(lx * lx + ly * ly + lz * lz)
+    lx *= inv
+    ly *= inv
+    lz *= inv
+    ex = float(view_pos_m[0]) - x
+    ey = float(view_pos_m[1]) - y
+    ez = float(view_pos_m[2]) - z
+    inv = 1.0 / np.sqrt(ex * ex + ey * ey + ez * ez)
+    hx = lx + ex * inv
+    hy = ly + ey * inv
+    hz = lz + ez * inv
+    n_dot_l = np.clip(nx * lx + ny * ly + nz * lz, 0.0, 1.0)
+    n_dot_h = np.clip(
+        (nx * hx + ny * hy + nz * hz) / np.sqrt(hx * hx + hy * hy + hz * hz), 0.0, 1.0
+    )
+    diffuse: FloatArray = n_dot_l * DIFFUSE + AMBIENT
+    spec: FloatArray = n_dot_h**shininess * specular
+    return diffuse, spec
