@@ -2,58 +2,61 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
 
+FIXTURES = Path(__file__).parents[1] / "fixtures" / "sessions"
+WIDE = {"COLUMNS": "200"}
 
-def test_simulate_then_inspect(tmp_path: Path) -> None:
+
+def test_simulate_writes_and_refuses_to_overwrite(tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "sessions"
-    result = runner.invoke(
-        app, ["simulate", "--out", str(out), "--clip-seconds", "2", "--size", "160x90"]
-    )
+    args = ["simulate", "--out", str(out), "--clip-seconds", "1", "--size", "64x36"]
+    result = runner.invoke(app, [*args, "--clip", "L3_M1_T1_04", "--clip", "Z1_M1_T1_02"])
     assert result.exit_code == 0, result.output
-    session = out / "C_M1_T1_01.mcap"
-    assert session.exists()
-    again = runner.invoke(
-        app, ["simulate", "--out", str(out), "--clip-seconds", "2", "--size", "160x90"]
-    )
-    assert again.exit_code != 0
+    assert sorted(p.name for p in out.iterdir()) == ["L3_M1_T1_04.mcap", "Z1_M1_T1_02.mcap"]
+    again = runner.invoke(app, [*args, "--clip", "Z1_M1_T1_02"])
+    assert again.exit_code == 3
     assert "not overwriting" in again.output
 
+
+def test_inspect_a_recorded_session(tmp_path: Path) -> None:
     plot = tmp_path / "plot.png"
-    result = runner.invoke(
-        app, ["inspect", str(session), "--plot", str(plot)], env={"COLUMNS": "200"}
-    )
+    session = FIXTURES / "C_M1_T1_01.mcap"
+    result = CliRunner().invoke(app, ["inspect", str(session), "--plot", str(plot)], env=WIDE)
     assert result.exit_code == 0, result.output
-    assert "/force_sensor/wrench" in result.output
     assert "C_M1_T1_01" in result.output
     assert "simulation: seed 0" in result.output
+    for topic in ("/force_sensor/wrench", "/PSM/body/jacobian", "/camera/left/image"):
+        assert topic in result.output
+    assert "1000.0" in result.output  # the force sensor's measured rate
+    assert "simulation.json" in result.output
     assert plot.stat().st_size > 10_000
 
 
+@pytest.mark.filterwarnings("ignore:.*salvaged")
 def test_inspect_reports_a_truncated_file(tmp_path: Path) -> None:
-    runner = CliRunner()
-    out = tmp_path / "sessions"
-    runner.invoke(app, ["simulate", "--out", str(out), "--clip-seconds", "3", "--size", "160x90"])
-    full = (out / "C_M1_T1_01.mcap").read_bytes()
+    full = (FIXTURES / "C_M1_T1_02.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(full[: len(full) // 2])
-    result = runner.invoke(app, ["inspect", str(cut)], env={"COLUMNS": "200"})
+    cut.write_bytes(full[: len(full) * 2 // 3])
+    runner = CliRunner()
+    result = runner.invoke(app, ["inspect", str(cut)], env=WIDE)
     assert result.exit_code == 0, result.output
-    assert "damaged file" in result.output
+    assert "damaged file: kept" in result.output
     strict = runner.invoke(app, ["inspect", str(cut), "--strict"])
-    assert strict.exit_code != 0
-    assert str(cut) in strict.output
+    assert strict.exit_code == 4
+    assert "cut.mcap" in strict.output
 
 
 def test_inspect_refuses_a_foreign_file(tmp_path: Path) -> None:
     foreign = tmp_path / "notes.mcap"
     foreign.write_text("these are not the bytes you are looking for")
     result = CliRunner().invoke(app, ["inspect", str(foreign)])
-    assert result.exit_code != 0
-    assert str(foreign) in result.output
+    assert result.exit_code == 4
+    assert "notes.mcap" in result.output
 
 
 def test_simulate_refuses_a_bad_size(tmp_path: Path) -> None:
