@@ -6,15 +6,14 @@ writer (``dataset``) and the readers (``estimators``, users' own tools) agree.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from schemas.conditions import ClipField
-from schemas.errors import SchemaError
 from schemas.features import FORCE_LABELS, STATE_FEATURES, TORQUE_NAMES
+from schemas.loading import load_json_model
 from schemas.manifest import Split, check_relative_path
 from schemas.session import CropBox
 
@@ -175,17 +174,4 @@ class DatasetInfo(_Model):
 
 def load_dataset_info(path: Path) -> DatasetInfo:
     """Read and validate ``info.json``; errors name the file and the field."""
-    try:
-        raw = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SchemaError(f"{path}: cannot read dataset info: {exc.strerror}") from exc
-    try:
-        return DatasetInfo.model_validate(json.loads(raw))
-    except json.JSONDecodeError as exc:
-        raise SchemaError(f"{path}: not valid JSON: {exc}") from exc
-    except ValidationError as exc:
-        msgs = [
-            f"{path}: {'.'.join(str(p) for p in e['loc']) or '(top level)'}: {e['msg']}"
-            for e in exc.errors()
-        ]
-        raise SchemaError("\n".join(msgs)) from exc
+    return load_json_model(path, DatasetInfo, "dataset info")

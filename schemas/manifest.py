@@ -6,15 +6,15 @@ the sessions root and stays inside it; sha256 is 64 hex digits.
 
 from __future__ import annotations
 
-import json
 from enum import StrEnum
 from pathlib import Path, PurePosixPath
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from schemas.conditions import ClipField, Condition
 from schemas.errors import SchemaError
+from schemas.loading import load_json_model
 
 
 class Split(StrEnum):
@@ -104,17 +104,4 @@ class SplitManifest(_Model):
 
 def load_manifest(path: Path) -> SplitManifest:
     """Read and validate ``manifest.json``; errors name the file and the field."""
-    try:
-        raw = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SchemaError(f"{path}: cannot read manifest: {exc.strerror}") from exc
-    try:
-        return SplitManifest.model_validate(json.loads(raw))
-    except json.JSONDecodeError as exc:
-        raise SchemaError(f"{path}: not valid JSON: {exc}") from exc
-    except ValidationError as exc:
-        msgs = [
-            f"{path}: {'.'.join(str(p) for p in e['loc']) or '(top level)'}: {e['msg']}"
-            for e in exc.errors()
-        ]
-        raise SchemaError("\n".join(msgs)) from exc
+    return load_json_model(path, SplitManifest, "manifest")
