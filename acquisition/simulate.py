@@ -15,9 +15,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from acquisition.encoding import encode_image
 from acquisition.errors import AcquisitionError, SessionExistsError
 from acquisition.sim.clip import SimulatedClip
 from acquisition.writer import SessionWriter, partial_path, software_version
@@ -196,21 +196,6 @@ def _psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
     }
 
 
-def encode_frame(
-    image: np.ndarray, encoding: str, png_level: int = 1, jpeg_quality: int = 95
-) -> bytes:
-    """Encode one BGR frame as PNG (lossless, default) or JPEG."""
-    if encoding == "png":
-        ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, png_level])
-    elif encoding == "jpeg":
-        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
-    else:
-        raise AcquisitionError(f"image encoding {encoding!r}: expected png or jpeg")
-    if not ok:
-        raise AcquisitionError(f"could not encode a {image.shape} frame as {encoding}")
-    return bytes(buf)
-
-
 def simulated_latencies(clip: SimulatedClip) -> dict[str, float]:
     """The rig's calibrated constant latencies, as a lab would have measured them."""
     delay = clip.truth.parameters.get("camera_exposure_delay_s", 0.0)
@@ -276,7 +261,7 @@ def write_simulated_session(
                 r0 = now()
                 image = clip.render(i)
                 r1 = now()
-                data = encode_frame(image, encoding)
+                data = encode_image(image, encoding)
                 r2 = now()
                 render_s += r1 - r0
                 encode_s += r2 - r1

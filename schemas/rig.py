@@ -32,6 +32,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from schemas.errors import SchemaError
+from schemas.session import RigGeometry
 
 Port = Annotated[int, Field(ge=1, le=65535)]
 
@@ -125,6 +126,10 @@ class RigConfig(_Settings):
     psm: DvrkSettings
     camera: CameraSettings
     recorder: RecorderSettings = Field(default_factory=RecorderSettings)
+    geometry: RigGeometry | None = Field(
+        default=None,
+        description="The rig as measured: camera pose, tissue crop box, ...; sessions carry it.",
+    )
 
 
 class RigConfigError(SchemaError):

@@ -1,6 +1,7 @@
 """Device fakes: real implementations of the devices' wire protocols, on loopback or a
-virtual CAN bus, with fault injection (``faults``)."""
+virtual CAN bus, with fault injection (``faults``). Importing it registers the ``sim``
+camera driver."""
 
-from acquisition.fakes import faults, netcan, netft
+from acquisition.fakes import camera, dvrk, faults, netcan, netft, rig
 
-__all__ = ["faults", "netcan", "netft"]
+__all__ = ["camera", "dvrk", "faults", "netcan", "netft", "rig"]

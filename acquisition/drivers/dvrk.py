@@ -1,0 +1,453 @@
+"""The dVRK PSM through sawSocketStreamer: CRTK read commands as JSON datagrams over UDP.
+
+The streamer sends, per period (200 Hz here), one datagram per configured command:
+``{"<command>": <payload>}`` followed by a newline (``shared/PROTOCOLS.md``). The driver binds a
+UDP socket on the address the streamer sends to and turns each datagram into the schema message
+of its topic (one MCAP channel per command):
+
+==================  =============================  =====================================
+command             topic                          message
+==================  =============================  =====================================
+measured_js         ``/PSM/measured_js``           ``JointState`` (6 arm joints)
+setpoint_js         ``/PSM/setpoint_js``           ``JointState``
+jaw/measured_js     ``/PSM/jaw/measured_js``       ``JointState`` (``jaw``)
+jaw/setpoint_js     ``/PSM/jaw/setpoint_js``       ``JointState``
+measured_cp         ``/PSM/measured_cp``           ``PoseSample`` (PSM base frame)
+local/measured_cv   ``/PSM/local/measured_cv``     ``TwistSample`` (body frame)
+body/measured_cf    ``/PSM/body/measured_cf``      ``WrenchSample`` (body frame)
+measured_cs         ``/PSM/body/measured_cf``      only while ``body/measured_cf`` is null
+body/jacobian       ``/PSM/body/jacobian``         ``Jacobian`` (6×6, row-major)
+==================  =============================  =====================================
+
+What it tolerates (all counted as rejected, never raised): bytes that are not JSON, JSON that
+is not one object, payloads of a known command with missing or ill-shaped fields, and per
+command a ``Timestamp`` not later than the last one accepted (a duplicated or out-of-order
+datagram). Unknown commands and unknown keys are ignored without counting. ``null`` fields
+become empty lists (efforts) or ``None`` (timestamps).
+
+A bare matrix payload of ``body/jacobian`` (cisst serialises a ``vctDoubleMat`` without a
+timestamp) has no device time; a datagram byte-identical to the previous one of that command is
+then taken as a duplicate. Where a layout fact is *unverified* (PROTOCOLS.md), it is decided
+in one function of this module (``parse_payload``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import socket
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from acquisition.clock import HostClock
+from acquisition.drivers.base import Driver, Frame, Sample, register_driver
+from acquisition.errors import DeviceConnectionError
+from schemas import topics
+from schemas.messages import Jacobian, JointState, Message, PoseSample, TwistSample, WrenchSample
+from schemas.rig import DvrkSettings
+
+#: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
+MAX_DATAGRAM_BYTES = 65536
+
+#: Kernel receive buffer asked for, so a busy host does not drop a burst (bytes).
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+#: Command name → topic of its channel.
+COMMAND_TOPICS: dict[str, str] = {
+    "measured_js": topics.PSM_MEASURED_JS,
+    "setpoint_js": topics.PSM_SETPOINT_JS,
+    "jaw/measured_js": topics.JAW_MEASURED_JS,
+    "jaw/setpoint_js": topics.JAW_SETPOINT_JS,
+    "measured_cp": topics.PSM_MEASURED_CP,
+    "local/measured_cv": topics.PSM_MEASURED_CV,
+    "body/measured_cf": topics.PSM_MEASURED_CF,
+    "measured_cs": topics.PSM_MEASURED_CF,
+    "body/jacobian": topics.PSM_JACOBIAN,
+}
+
+
+class PayloadError(ValueError):
+    """A known command's payload has a missing or ill-shaped field (the datagram is rejected)."""
+
+
+# -- field helpers -----------------------------------------------------------------------------
+def _floats(value: Any, what: str, length: int | None = None) -> list[float]:
+    """A JSON list of numbers (``null`` → empty list); ``length`` checked when given."""
+    if value is None:
+        out: list[float] = []
+    elif isinstance(value, list) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+    ):
+        out = [float(v) for v in value]
+    else:
+        raise PayloadError(f"{what}: expected a list of numbers, got {type(value).__name__}")
+    if length is not None and len(out) != length:
+        raise PayloadError(f"{what}: expected {length} numbers, got {len(out)}")
+    if not all(math.isfinite(v) for v in out):
+        raise PayloadError(f"{what}: not finite")
+    return out
+
+
+def _timestamp(payload: dict[str, Any]) -> float | None:
+    value = payload.get("Timestamp")
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise PayloadError(f"Timestamp: expected a number, got {value!r}")
+    return float(value)
+
+
+def _valid(payload: dict[str, Any]) -> bool:
+    value = payload.get("Valid", True)
+    return value if isinstance(value, bool) else True
+
+
+def _names(value: Any, n: int, default: Sequence[str]) -> list[str]:
+    if isinstance(value, list) and len(value) == n and all(isinstance(v, str) for v in value):
+        return list(value)
+    if len(default) == n:
+        return list(default)
+    return [f"joint_{i}" for i in range(n)]
+
+
+def rotation_to_quaternion(r: Sequence[Sequence[float]]) -> list[float]:
+    """A 3×3 rotation matrix (row-major nested lists) as a unit quaternion ``[x, y, z, w]``.
+
+    Shepperd's method: pick the largest of w, x, y, z to divide by, so it is stable for every
+    rotation, including half-turns. The sign is chosen so that ``w ≥ 0``.
+    """
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r
+    trace = m00 + m11 + m22
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 1e-300))
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 1e-300))
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 1e-300))
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    sign = -1.0 if w < 0.0 else 1.0
+    return [sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm]
+
+
+def quaternion_to_rotation(q: Sequence[float]) -> list[list[float]]:
+    """A quaternion ``[x, y, z, w]`` as a row-major 3×3 rotation matrix (normalised first)."""
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+
+
+def _rotation(value: Any) -> list[list[float]]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise PayloadError("Position.Rotation: expected 3 rows")
+    rows = [_floats(row, "Position.Rotation row", 3) for row in value]
+    det = (
+        rows[0][0] * (rows[1][1] * rows[2][2] - rows[1][2] * rows[2][1])
+        - rows[0][1] * (rows[1][0] * rows[2][2] - rows[1][2] * rows[2][0])
+        + rows[0][2] * (rows[1][0] * rows[2][1] - rows[1][1] * rows[2][0])
+    )
+    if not 0.5 < det < 1.5:
+        raise PayloadError(f"Position.Rotation: not a rotation (determinant {det:.3g})")
+    return rows
+
+
+# -- payload parsers ---------------------------------------------------------------------------
+def _joint_state(payload: Any, default_names: Sequence[str]) -> JointState:
+    if not isinstance(payload, dict):
+        raise PayloadError("expected an object")
+    position = _floats(payload.get("Position"), "Position")
+    if not position:
+        raise PayloadError("Position: empty")
+    n = len(position)
+    velocity = _floats(payload.get("Velocity"), "Velocity")
+    effort = _floats(payload.get("Effort"), "Effort")
+    for what, values in (("Velocity", velocity), ("Effort", effort)):
+        if values and len(values) != n:
+            raise PayloadError(f"{what}: {len(values)} values for {n} joints")
+    return JointState(
+        device_time_s=_timestamp(payload),
+        name=_names(payload.get("Name"), n, default_names),
+        position=position,
+        velocity=velocity,
+        effort=effort,
+        valid=_valid(payload),
+    )
+
+
+def _pose(payload: Any) -> PoseSample:
+    if not isinstance(payload, dict):
+        raise PayloadError("expected an object")
+    position = payload.get("Position")
+    if not isinstance(position, dict):
+        raise PayloadError("Position: expected {Rotation, Translation}")
+    rotation = _rotation(position.get("Rotation"))
+    translation = _floats(position.get("Translation"), "Position.Translation", 3)
+    moving = payload.get("MovingFrame")
+    reference = payload.get("ReferenceFrame")
+    return PoseSample(
+        device_time_s=_timestamp(payload),
+        position_m=translation,
+        orientation_xyzw=rotation_to_quaternion(rotation),
+        reference_frame=reference if isinstance(reference, str) else "",
+        moving_frame=moving if isinstance(moving, str) else "",
+        valid=_valid(payload),
+    )
+
+
+def _twist(payload: Any) -> TwistSample:
+    if not isinstance(payload, dict):
+        raise PayloadError("expected an object")
+    return TwistSample(
+        device_time_s=_timestamp(payload),
+        linear_mps=_floats(payload.get("VelocityLinear"), "VelocityLinear", 3),
+        angular_radps=_floats(payload.get("VelocityAngular"), "VelocityAngular", 3),
+        valid=_valid(payload),
+    )
+
+
+def _wrench(payload: Any) -> WrenchSample | None:
+    """``body/measured_cf`` or ``measured_cs``: ``Force`` [6] (force N, torque N·m), body frame.
+
+    ``None`` when the payload carries no force (``null`` payload or a ``null`` ``Force``).
+    """
+    if payload is None:
+        return None
+    if not isinstance(payload, dict):
+        raise PayloadError("expected an object or null")
+    force = payload.get("Force")
+    if force is None:
+        return None
+    values = _floats(force, "Force", 6)
+    return WrenchSample(
+        frame_id="body",
+        device_time_s=_timestamp(payload),
+        force_n=values[:3],
+        torque_nm=values[3:],
+    )
+
+
+def _jacobian(payload: Any) -> Jacobian:
+    """A 6×6 matrix: nested rows (cisst's ``vctDoubleMat``), a flat list of 36, or an object
+    with the matrix under ``Jacobian``/``Data`` and a ``Timestamp``."""
+    device_time: float | None = None
+    valid = True
+    if isinstance(payload, dict):
+        device_time = _timestamp(payload)
+        valid = _valid(payload)
+        payload = payload.get("Jacobian", payload.get("Data"))
+    if not isinstance(payload, list):
+        raise PayloadError("expected a 6×6 matrix")
+    if payload and all(isinstance(row, list) for row in payload):
+        if len(payload) != 6:
+            raise PayloadError(f"expected 6 rows, got {len(payload)}")
+        data = [v for row in payload for v in _floats(row, "Jacobian row", 6)]
+    else:
+        data = _floats(payload, "Jacobian", 36)
+    return Jacobian(device_time_s=device_time, rows=6, cols=6, data=data, valid=valid)
+
+
+def parse_payload(command: str, payload: Any) -> Message | None:
+    """The message of one known command's payload; ``None`` if the payload carries nothing
+    (a ``null`` wrench). Raises ``PayloadError`` for a malformed payload, ``KeyError`` for a
+    command this driver does not use."""
+    parser: Callable[[Any], Message | None]
+    if command in ("measured_js", "setpoint_js"):
+        return _joint_state(payload, topics.PSM_JOINT_NAMES)
+    if command in ("jaw/measured_js", "jaw/setpoint_js"):
+        return _joint_state(payload, topics.JAW_JOINT_NAMES)
+    parser = {
+        "measured_cp": _pose,
+        "local/measured_cv": _twist,
+        "body/measured_cf": _wrench,
+        "measured_cs": _wrench,
+        "body/jacobian": _jacobian,
+    }[command]
+    return parser(payload)
+
+
+# -- the stateful datagram parser ----------------------------------------------------------------
+@dataclass
+class ParseResult:
+    """What one datagram gave: messages by topic, and how many items were rejected."""
+
+    messages: list[tuple[str, Message]] = field(default_factory=list)
+    rejected: int = 0
+    dropped: int = 0
+    ignored: int = 0
+
+
+class StreamerParser:
+    """Turns sawSocketStreamer datagrams into messages, per command dropping stale timestamps.
+
+    ``rate_hz`` is the streamer's period, used to infer lost datagrams from timestamp gaps (a
+    gap of more than 1.5 periods counts ``round(gap·rate) − 1`` as dropped).
+    """
+
+    def __init__(self, rate_hz: float = 200.0) -> None:
+        self.rate_hz = rate_hz
+        self._last_time: dict[str, float] = {}
+        self._last_bytes: dict[str, bytes] = {}
+        self._cf_seen = False
+
+    def parse(self, datagram: bytes) -> ParseResult:
+        """Parse one datagram (never raises)."""
+        result = ParseResult()
+        try:
+            decoded = json.loads(datagram)
+        except (ValueError, RecursionError):
+            result.rejected += 1
+            return result
+        if not isinstance(decoded, dict) or not decoded:
+            result.rejected += 1
+            return result
+        for command, payload in decoded.items():
+            if command not in COMMAND_TOPICS:
+                result.ignored += 1
+                continue
+            self._parse_command(command, payload, datagram, result)
+        return result
+
+    def _parse_command(
+        self, command: str, payload: Any, datagram: bytes, result: ParseResult
+    ) -> None:
+        try:
+            message = parse_payload(command, payload)
+        except (PayloadError, ValueError, TypeError, OverflowError):
+            result.rejected += 1
+            return
+        if message is None:
+            return
+        device_time = getattr(message, "device_time_s", None)
+        if device_time is None:
+            # No timestamp (a bare Jacobian matrix): only a byte-identical repeat is stale.
+            if self._last_bytes.get(command) == datagram:
+                result.rejected += 1
+                return
+            self._last_bytes[command] = datagram
+        else:
+            last = self._last_time.get(command)
+            if last is not None:
+                if device_time <= last:
+                    result.rejected += 1
+                    return
+                gap = (device_time - last) * self.rate_hz
+                if gap > 1.5 and not (command == "measured_cs" and self._cf_seen):
+                    result.dropped += round(gap) - 1
+            self._last_time[command] = device_time
+        if command == "body/measured_cf":
+            self._cf_seen = True
+        elif command == "measured_cs" and self._cf_seen:
+            return  # the dedicated command delivers the wrench; measured_cs would duplicate it
+        result.messages.append((COMMAND_TOPICS[command], message))
+
+
+# -- the driver ----------------------------------------------------------------------------------
+@register_driver
+class DvrkDriver(Driver):
+    """The PSM's sawSocketStreamer, listened to on ``bind_host:port`` (UDP).
+
+    A UDP listener only knows the device is there by hearing it, so ``open()`` waits up to
+    ``open_timeout_s`` for a first parseable datagram (not delivered: it only proves the
+    streamer is there) and raises ``DeviceConnectionError`` naming the address if none comes.
+    """
+
+    name = "dvrk"
+    device = "psm"
+
+    def __init__(
+        self, settings: DvrkSettings, clock: HostClock, *, open_timeout_s: float = 2.0
+    ) -> None:
+        super().__init__(settings, clock)
+        self.settings: DvrkSettings = settings
+        self.open_timeout_s = open_timeout_s
+        self.parser = StreamerParser(settings.rate_hz)
+        self._sock: socket.socket | None = None
+        self._sequences: dict[str, int] = {}
+        self.ignored = 0
+        """Datagram items of commands this driver does not use."""
+
+    def address(self) -> str:
+        return f"udp://{self.settings.bind_host}:{self.settings.port}"
+
+    def _open(self) -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock = sock
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+            sock.bind((self.settings.bind_host, self.settings.port))
+        except OSError as exc:
+            raise DeviceConnectionError(
+                f"{self.describe()}: cannot listen: {exc.strerror or exc}"
+            ) from exc
+        sock.setblocking(False)
+        # Proof of life only: a datagram the streamer sent before open() returned is parsed by
+        # a throwaway parser and not delivered, so every sample is stamped after open().
+        probe = StreamerParser(self.settings.rate_hz)
+        deadline = time.monotonic() + self.open_timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise DeviceConnectionError(
+                    f"{self.describe()}: no sawSocketStreamer datagram within "
+                    f"{self.open_timeout_s:g} s (is the streamer sending to this address?)"
+                )
+            ready, _, _ = select.select([sock], [], [], min(left, 0.1))
+            if not ready:
+                continue
+            try:
+                datagram = sock.recv(MAX_DATAGRAM_BYTES)
+            except OSError:
+                continue
+            if probe.parse(datagram).messages:
+                return
+
+    def _receive(self, timeout_s: float) -> list[Sample | Frame]:
+        sock = self._sock
+        if sock is None:
+            return []
+        ready, _, _ = select.select([sock], [], [], max(timeout_s, 0.0))
+        if not ready:
+            return []
+        out: list[Sample | Frame] = []
+        received = rejected = dropped = 0
+        for _ in range(1024):  # drain what is queued, bounded so a flood cannot starve stop
+            try:
+                datagram = sock.recv(MAX_DATAGRAM_BYTES)
+            except BlockingIOError:
+                break
+            except OSError:
+                rejected += 1
+                break
+            host_ns = self.clock.now_ns()
+            result = self.parser.parse(datagram)
+            rejected += result.rejected
+            dropped += result.dropped
+            self.ignored += result.ignored
+            for topic, message in result.messages:
+                seq = self._sequences.get(topic, 0)
+                self._sequences[topic] = seq + 1
+                out.append(Sample(topic, message, host_ns, seq))
+            received += len(result.messages)
+        self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        return out
+
+    def _recv(self, timeout_s: float) -> list[Sample | Frame]:
+        return self._receive(timeout_s)
+
+    def _close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None

@@ -1,0 +1,470 @@
+"""A whole simulated rig on loopback: one simulated clip drives every device fake of a session.
+
+``SimulatedRig`` simulates the clip once, then starts the force sensor's fake (Net F/T over
+RDT/UDP + HTTP + TCP, or the Net CANbus board on a virtual CAN bus), the dVRK streamer fake and
+the simulated camera's feed, all playing the same instant of the clip from one shared start, so
+force, robot state and images agree. Longer sessions than the simulated clip loop it.
+
+The rig configuration says where each fake listens or sends. ``free_ports=True`` picks free
+loopback ports instead (tests, benchmarks, several rigs at once); ``rig_config`` is then the
+configuration that points the real drivers at them. The shipped ``acquisition/rigs/
+simulated.toml`` (``simulated_rig_config()``) is an all-loopback rig for ``--simulated``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.resources
+import itertools
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from collections.abc import Mapping
+from contextlib import ExitStack
+from pathlib import Path
+from types import TracebackType
+from typing import Any, ClassVar, Self
+
+import numpy as np
+
+from acquisition.clock import HostClock
+from acquisition.drivers.base import Driver, Frame, Sample
+from acquisition.errors import AcquisitionError, DeviceConnectionError
+from acquisition.fakes.camera import SimCameraFeed, published_feed
+from acquisition.fakes.dvrk import DvrkFake
+from acquisition.fakes.faults import FaultPlan
+from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
+from acquisition.sim.clip import SimulatedClip
+from schemas.conditions import ClipName
+from schemas.messages import WrenchSample
+from schemas.rig import RigConfig, parse_rig_config
+from schemas.session import SimulationTruth
+from schemas.topics import SIM_CONTACT
+
+#: The shipped all-loopback rig configuration of ``--simulated``.
+SIMULATED_RIG_RESOURCE = "simulated.toml"
+#: Seconds between starting the fakes and the clip's first instant, so every fake is up.
+START_LEAD_S = 0.2
+#: The longest clip simulated; longer sessions loop it (s).
+MAX_CLIP_SECONDS = 120.0
+
+_feed_names = itertools.count()
+
+
+def simulated_rig_text() -> str:
+    """The TOML text of the shipped simulated rig configuration."""
+    return (
+        importlib.resources.files("acquisition.rigs")
+        .joinpath(SIMULATED_RIG_RESOURCE)
+        .read_text(encoding="utf-8")
+    )
+
+
+def simulated_rig_config() -> RigConfig:
+    """The shipped simulated rig configuration (all loopback; camera driver ``sim``)."""
+    text = simulated_rig_text()
+    return parse_rig_config(tomllib.loads(text), f"acquisition/rigs/{SIMULATED_RIG_RESOURCE}")
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port free on ``host`` right now (the OS's choice)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])
+
+
+def _loopback(host: str) -> str:
+    return "127.0.0.1" if host in ("0.0.0.0", "", "localhost") else host
+
+
+class SimulatedRig:
+    """Start every fake of ``rig`` from one simulation of ``clip_name`` (context manager).
+
+    ``faults`` maps a role (``force_sensor``, ``psm``, ``camera``) to a ``FaultPlan``. ``clip``
+    gives an already simulated clip (tests); otherwise ``simulate_clip`` runs on entry with
+    ``seed``, ``clip_seconds`` and ``image_size`` (width, height).
+    """
+
+    def __init__(
+        self,
+        clip_name: ClipName,
+        seed: int,
+        rig: RigConfig,
+        image_size: tuple[int, int] = (960, 540),
+        *,
+        clip_seconds: float = MAX_CLIP_SECONDS,
+        faults: Mapping[str, FaultPlan] | None = None,
+        clip: SimulatedClip | None = None,
+        free_ports: bool = False,
+        measured_cf_null: bool = False,
+        fakes_process: bool = False,
+    ) -> None:
+        if rig.camera.driver != "sim":
+            raise AcquisitionError(
+                f"simulated rig: [camera] driver must be 'sim', not {rig.camera.driver!r}"
+            )
+        self.clip_name = clip_name
+        self.seed = seed
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.clip_seconds = min(max(clip_seconds, 1.0), MAX_CLIP_SECONDS)
+        self.faults = dict(faults or {})
+        self.free_ports = free_ports
+        self.fakes_process = fakes_process
+        self.measured_cf_null = measured_cf_null
+        self._clip = clip
+        self._rig = rig
+        self._stack: ExitStack | None = None
+        self.start_monotonic_s = 0.0
+        self.start_unix_ns = 0
+        self.netft: FakeNetFT | None = None
+        self.netcan: Any = None
+        self.dvrk: DvrkFake | None = None
+        self.camera_feed: SimCameraFeed | None = None
+
+    @property
+    def clip(self) -> SimulatedClip:
+        """The simulated clip (available inside the ``with`` block)."""
+        if self._clip is None:
+            raise AcquisitionError("simulated rig: not started")
+        return self._clip
+
+    @property
+    def rig_config(self) -> RigConfig:
+        """The configuration that points the real drivers at the running fakes."""
+        return self._rig
+
+    @property
+    def truth(self) -> SimulationTruth:
+        """The clip's truth, with ``start_time_ns`` the UNIX time the fakes' clip started."""
+        return self.clip.truth.model_copy(update={"start_time_ns": self.start_unix_ns})
+
+    def __enter__(self) -> Self:
+        stack = ExitStack()
+        self._stack = stack
+        try:
+            child = None
+            if self.fakes_process and self._rig.force_sensor.driver == "netft":
+                child = _FakesProcess(self, stack)  # simulates beside us
+            if self._clip is None:
+                from acquisition.sim import simulate_clip
+
+                self._clip = simulate_clip(
+                    self.clip_name,
+                    seed=self.seed,
+                    clip_seconds=self.clip_seconds,
+                    image_size=self.image_size,
+                )
+            self._start(stack, child)
+        except BaseException:
+            stack.close()
+            self._stack = None
+            raise
+        return self
+
+    def _start(self, stack: ExitStack, child: _FakesProcess | None) -> None:
+        clip = self.clip
+        rig = self._rig
+        if child is not None:
+            child.wait_ready()
+        now = time.monotonic()
+        self.start_monotonic_s = now + START_LEAD_S
+        self.start_unix_ns = time.time_ns() + int(START_LEAD_S * 1e9)
+        updates: dict[str, Any] = {}
+        if child is not None:
+            updates.update(child.start(self.start_monotonic_s, rig))
+        else:
+            netft, dvrk, fake_updates = start_network_fakes(
+                stack,
+                clip,
+                rig,
+                self.faults,
+                self.start_monotonic_s,
+                free_ports=self.free_ports,
+                measured_cf_null=self.measured_cf_null,
+            )
+            self.netft, self.dvrk = netft, dvrk
+            updates.update(fake_updates)
+            if netft is None:
+                self.netcan = self._start_netcan(stack, clip, rig)
+
+        cam = rig.camera
+        name = str(cam.source)
+        if self.free_ports:
+            name = f"sim-{os.getpid()}-{next(_feed_names)}"
+        feed = SimCameraFeed(
+            clip, start_monotonic_s=self.start_monotonic_s, faults=self.faults.get("camera")
+        )
+        stack.enter_context(published_feed(name, feed))
+        self.camera_feed = feed
+        updates["camera"] = cam.model_copy(update={"source": name})
+        self._rig = rig.model_copy(update=updates)
+
+    def _start_netcan(self, stack: ExitStack, clip: SimulatedClip, rig: RigConfig) -> Any:
+        """The Net CANbus fake on the rig's python-can interface and channel."""
+        from acquisition.fakes.netcan import FakeNetCAN
+
+        fs = rig.force_sensor
+        fake = FakeNetCAN(
+            wrench_source_from_clip(clip),
+            interface=getattr(fs, "interface", "virtual"),
+            channel=getattr(fs, "channel", "netcan-fake"),
+            base_id=getattr(fs, "base_id", 0),
+            faults=self.faults.get("force_sensor"),
+            time_origin_s=self.start_monotonic_s,
+        )
+        stack.enter_context(fake)
+        return fake
+
+    def truth_stream(self, clock: HostClock) -> ContactTruthStream:
+        """A stream of the clip's true contact wrench for the recorder (``/simulation/
+        contact_wrench``), stamped in true host time; open it inside the ``with`` block."""
+        return ContactTruthStream(self.clip, self.start_monotonic_s, self.start_unix_ns, clock)
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
+
+
+def start_network_fakes(
+    stack: ExitStack,
+    clip: SimulatedClip,
+    rig: RigConfig,
+    faults: Mapping[str, FaultPlan],
+    start_monotonic_s: float,
+    *,
+    free_ports: bool,
+    measured_cf_null: bool = False,
+) -> tuple[FakeNetFT | None, DvrkFake, dict[str, Any]]:
+    """Start the Net F/T fake (if the rig's sensor is a Net F/T) and the dVRK fake on ``stack``;
+    returns them and the rig-config updates that point the drivers at them."""
+    updates: dict[str, Any] = {}
+    netft: FakeNetFT | None = None
+    fs = rig.force_sensor
+    if fs.driver == "netft":
+        netft = FakeNetFT(
+            wrench_source_from_clip(clip),
+            host=_loopback(fs.host),
+            rdt_port=0 if free_ports else fs.rdt_port,
+            http_port=0 if free_ports else fs.http_port,
+            tcp_port=0 if free_ports else fs.calibration_port,
+            rate_hz=fs.rate_hz,
+            buffer_size=fs.buffer_size,
+            faults=faults.get("force_sensor"),
+            time_origin_s=start_monotonic_s,
+        )
+        stack.enter_context(netft)
+        updates["force_sensor"] = fs.model_copy(
+            update={
+                "host": netft.host,
+                "rdt_port": netft.rdt_port,
+                "http_port": netft.http_port,
+                "calibration_port": netft.tcp_port,
+            }
+        )
+    psm = rig.psm
+    port = free_udp_port(_loopback(psm.bind_host)) if free_ports else psm.port
+    updates["psm"] = psm.model_copy(update={"port": port})
+    dvrk = DvrkFake(
+        clip,
+        host=_loopback(psm.bind_host),
+        port=port,
+        faults=faults.get("psm"),
+        start_monotonic_s=start_monotonic_s,
+        measured_cf_null=measured_cf_null,
+        arm=psm.arm,
+    )
+    stack.enter_context(dvrk)
+    return netft, dvrk, updates
+
+
+class _FakesProcess:
+    """The Net F/T and dVRK fakes in a child process (``python -m acquisition.fakes.rig``), so
+    their Python work does not compete with the recorder for its interpreter lock.
+
+    Protocol on the child's stdin/stdout, one line each: parent sends the spec (JSON); child
+    answers ``ready`` once it has simulated the same clip (same seed: identical streams); parent
+    sends ``start <time.monotonic() s>`` (CLOCK_MONOTONIC is system-wide); child answers the
+    rig-config updates (JSON) once its fakes listen; parent closing stdin stops it.
+    """
+
+    def __init__(self, rig: SimulatedRig, stack: ExitStack) -> None:
+        root = str(Path(__file__).resolve().parents[2])
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]),
+        }
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "acquisition.fakes.rig"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        stack.callback(self.stop)
+        spec = {
+            "clip": rig.clip_name.name,
+            "seed": rig.seed,
+            "clip_seconds": rig.clip_seconds,
+            "rig": rig.rig_config.model_dump(mode="json"),
+            "faults": {k: v.model_dump(mode="json") for k, v in rig.faults.items()},
+            "free_ports": rig.free_ports,
+            "measured_cf_null": rig.measured_cf_null,
+        }
+        self._send(json.dumps(spec))
+
+    def _send(self, line: str) -> None:
+        if self._proc.stdin is None:
+            raise AcquisitionError("simulated rig: the fakes' process has no stdin")
+        try:
+            self._proc.stdin.write(line + "\n")
+            self._proc.stdin.flush()
+        except OSError as exc:
+            raise AcquisitionError(f"simulated rig: the fakes' process died: {exc}") from exc
+
+    def _read(self) -> str:
+        line = self._proc.stdout.readline() if self._proc.stdout is not None else ""
+        if not line:
+            code = self._proc.wait(10)
+            raise AcquisitionError(f"simulated rig: the fakes' process exited ({code})")
+        return line.strip()
+
+    def wait_ready(self) -> None:
+        line = self._read()
+        if line != "ready":
+            raise AcquisitionError(f"simulated rig: unexpected answer from the fakes: {line!r}")
+
+    def start(self, start_monotonic_s: float, rig: RigConfig) -> dict[str, Any]:
+        self._send(f"start {start_monotonic_s!r}")
+        raw = json.loads(self._read())
+        updates: dict[str, Any] = {}
+        if "force_sensor" in raw:
+            updates["force_sensor"] = rig.force_sensor.model_validate(raw["force_sensor"])
+        updates["psm"] = rig.psm.model_validate(raw["psm"])
+        return updates
+
+    def stop(self) -> None:
+        if self._proc.stdin is not None and not self._proc.stdin.closed:
+            with contextlib.suppress(OSError):
+                self._proc.stdin.close()
+        try:
+            self._proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(10)
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
+
+
+def _child_main() -> int:
+    """The fakes' process: see ``_FakesProcess``."""
+    import signal
+
+    from acquisition.sim import simulate_clip
+
+    # Ctrl-C in a terminal reaches the whole process group: the recorder decides when we stop.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    spec = json.loads(sys.stdin.readline())
+    rig = RigConfig.model_validate(spec["rig"])
+    faults = {k: FaultPlan.model_validate(v) for k, v in spec["faults"].items()}
+    clip = simulate_clip(
+        ClipName.parse(spec["clip"]),
+        seed=int(spec["seed"]),
+        clip_seconds=float(spec["clip_seconds"]),
+        image_size=(32, 18),  # the physics does not depend on it; this process renders nothing
+    )
+    print("ready", flush=True)
+    command, _, value = sys.stdin.readline().partition(" ")
+    if command != "start":
+        return 2
+    with ExitStack() as stack:
+        _, _, updates = start_network_fakes(
+            stack,
+            clip,
+            rig,
+            faults,
+            float(value),
+            free_ports=bool(spec["free_ports"]),
+            measured_cf_null=bool(spec["measured_cf_null"]),
+        )
+        print(json.dumps({k: v.model_dump(mode="json") for k, v in updates.items()}), flush=True)
+        while sys.stdin.readline():
+            pass  # until the parent closes our stdin
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main())
+
+
+class ContactTruthStream(Driver):
+    """The simulated clip's true contact wrench (1 kHz, sensor frame) as a recorder stream.
+
+    Not a device (not in the driver registry): a simulated session's ground truth for testing
+    alignment, as contract 1's ``/simulation/contact_wrench``. Each sample is delivered once
+    its true time has come and stamped with it (``log_time`` = the fakes' start + ``t_s``, UNIX
+    ns), ``device_time_s`` = true seconds since the start; the clip loops as the fakes do.
+    """
+
+    name: ClassVar[str] = "simulation-truth"
+    device: ClassVar[str] = "simulation"
+
+    def __init__(
+        self, clip: SimulatedClip, start_monotonic_s: float, start_unix_ns: int, clock: HostClock
+    ) -> None:
+        super().__init__(None, clock)
+        self.clip = clip
+        self._start_s = start_monotonic_s
+        self._start_ns = start_unix_ns
+        t = np.asarray(clip.contact.t_s, dtype=np.float64)
+        self._t = t - t[0]
+        period = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
+        self._loop_s = max(float(clip.truth.clip_seconds), float(self._t[-1]) + period)
+        self._i = 0
+        self._lap = 0
+        self._seq = 0
+
+    def address(self) -> str:
+        return f"sim:{self.clip.clip.name}/contact"
+
+    def _open(self) -> None:
+        if len(self._t) == 0:
+            raise DeviceConnectionError(f"{self.describe()}: the clip has no contact truth")
+        elapsed = max(time.monotonic() - self._start_s, 0.0)
+        self._lap = int(elapsed // self._loop_s)
+        self._i = int(np.searchsorted(self._t, elapsed - self._lap * self._loop_s))
+
+    def _recv(self, timeout_s: float) -> list[Sample | Frame]:
+        time.sleep(max(min(timeout_s, 0.05), 0.0))
+        now_t = time.monotonic() - self._start_s
+        out: list[Sample | Frame] = []
+        force, torque = self.clip.contact.force_n, self.clip.contact.torque_nm
+        while len(out) < 5000:
+            if self._i >= len(self._t):
+                self._i, self._lap = 0, self._lap + 1
+            t_s = float(self._t[self._i]) + self._lap * self._loop_s
+            if t_s > now_t:
+                break
+            msg = WrenchSample(
+                frame_id="sensor",
+                device_time_s=t_s,
+                force_n=[float(v) for v in force[self._i]],
+                torque_nm=[float(v) for v in torque[self._i]],
+            )
+            out.append(Sample(SIM_CONTACT, msg, self._start_ns + round(t_s * 1e9), self._seq))
+            self._seq += 1
+            self._i += 1
+        self.counters.add(received=len(out))
+        return out
+
+    def _close(self) -> None:
+        pass

@@ -1,0 +1,688 @@
+"""The live recorder: every device of a rig into one session file (contract 1).
+
+Threads: one reader per device (``driver.read`` in a loop), a small pool of image encoders, and
+one writer that owns the ``SessionWriter``. Readers hand batches of samples to one bounded
+writer queue and raw frames to a bounded encoder queue, so neither the PNG encoding (about a
+core at 30 Hz, 960×540) nor the disk stall a device's socket; cv2 releases the GIL while
+encoding, so the encoders run beside the readers. If a queue stays full for ``QUEUE_PUT_S`` the
+batch is counted as dropped by the recorder (shown in its stream's ``dropped``) rather than
+blocking the reader for good. The encoders run a little nicer than the readers and the writer,
+so a machine short of CPU loses camera frames (counted) before force or robot-state samples.
+
+The writer closes a chunk every ``FLUSH_SPAN_S`` of log or wall time, so a SIGKILLed recorder
+loses at most about that (``acq recover`` makes the ``.partial`` file a session), and writes a
+``RecorderStatus`` on ``/diagnostics`` once a second.
+
+A device that falls silent is reported (a warning, its ``silent_s``) while the others go on; it
+is written again as soon as it sends. A device that does not answer when the session starts
+stops the session before any file is made, naming the device and address. A write error (disk
+full) ends the session with ``SessionWriteError``; chunks already flushed stay readable.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from acquisition.clock import HostClock
+from acquisition.drivers.base import Driver, Frame, Sample, driver_class
+from acquisition.encoding import ImageEncoding, encode_image
+from acquisition.errors import AcquisitionError, SessionExistsError, SessionWriteError
+from acquisition.writer import SessionWriter, partial_path, software_version
+from schemas import topics
+from schemas.conditions import ClipName
+from schemas.messages import FrameInfo, RecorderStatus, StreamStatus
+from schemas.rig import RigConfig
+from schemas.session import CropBox, Pose, RigGeometry, SessionInfo, SimulationTruth
+
+#: Seconds of log (or wall) time per chunk: half the one-second loss budget, so a loaded
+#: machine's queueing delay still fits in it.
+FLUSH_SPAN_S = 0.5
+#: How long a reader waits for room in a full queue before dropping the batch (s).
+QUEUE_PUT_S = 1.0
+#: Timeout of each driver read, so readers notice a stop promptly (s).
+READ_TIMEOUT_S = 0.1
+#: How much nicer than the readers the image encoders run (see ``_lower_thread_priority``).
+ENCODER_NICENESS = 5
+#: The rig roles, in display order.
+ROLES: tuple[str, ...] = ("force_sensor", "psm", "camera")
+
+
+def load_builtin_drivers() -> None:
+    """Import the driver modules so they register themselves (netft, netcan, dvrk, opencv,
+    sim)."""
+    import importlib
+
+    for module in (
+        "acquisition.drivers.netft",
+        "acquisition.drivers.netcan",
+        "acquisition.drivers.dvrk",
+        "acquisition.drivers.camera",
+        "acquisition.fakes.camera",
+    ):
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            continue
+
+
+def device_latencies(rig: RigConfig, truth: SimulationTruth | None) -> dict[str, float]:
+    """Known constant latencies for the session metadata: the rig's calibrated camera latency,
+    or, for the simulated rig, the exposure delay it simulates."""
+    if truth is not None:
+        return {"camera": float(truth.parameters.get("camera_exposure_delay_s", 0.0))}
+    return {"camera": rig.camera.latency_s}
+
+
+def default_geometry(rig: RigConfig) -> RigGeometry:
+    """Rig geometry of a real rig when none is configured: the study's camera at 960×540
+    scaled to the camera's size, a 300×300 tissue box (scaled) centred in the image, the camera
+    0.2 m above the stage looking straight down. A placeholder: measure and configure it."""
+    width, height = rig.camera.width, rig.camera.height
+    side = max(1, min(round(300 * width / 960), width, height))
+    return RigGeometry(
+        camera_pose=Pose(position_m=[0.0, 0.0, 0.2], orientation_xyzw=[1.0, 0.0, 0.0, 0.0]),
+        camera_focal_px=800.0 * width / 960,
+        image_width=width,
+        image_height=height,
+        robot_base_offset_m=[0.0, 0.0, 0.0],
+        stage_drop_m=0.0,
+        tissue_crop_box=CropBox(
+            x=(width - side) // 2, y=(height - side) // 2, width=side, height=side
+        ),
+    )
+
+
+@dataclass(frozen=True)
+class _Encoded:
+    frame: Frame
+    data: bytes
+
+
+_END = object()
+
+
+@dataclass
+class _Stream:
+    """The recorder's view of one device."""
+
+    role: str
+    driver: Driver
+    silence_s: float
+    overflow: int = 0
+    """Samples or frames the recorder itself dropped (queue full)."""
+    pending: int = 0
+    silent_since_ns: int | None = None
+    history: deque[tuple[float, int]] = field(default_factory=lambda: deque(maxlen=64))
+    last_dropped: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def add_pending(self, n: int) -> None:
+        with self.lock:
+            self.pending += n
+
+    def add_overflow(self, n: int) -> None:
+        with self.lock:
+            self.pending -= n
+            self.overflow += n
+
+
+@dataclass
+class RecordingResult:
+    """What a finished recording did."""
+
+    path: Path
+    elapsed_s: float
+    written: dict[str, int]
+    """Messages written per topic."""
+    streams: list[StreamStatus]
+    events: list[str]
+    """Silences, resumptions, drops and errors, in order, with their elapsed time."""
+
+
+def _silence_threshold_s(settings: Any) -> float:
+    value = getattr(settings, "silence_timeout_s", None)
+    if isinstance(value, int | float) and value > 0:
+        return float(value)
+    rate = getattr(settings, "rate_hz", None)
+    if isinstance(rate, int | float) and rate > 0:
+        return max(0.5, 5.0 / float(rate))
+    return 0.5
+
+
+class Recorder:
+    """One session: start, run until stopped, finish. ``record_session`` wraps it.
+
+    ``drivers`` are the rig's devices by role, constructed (not yet opened) on ``clock``.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        info: SessionInfo,
+        drivers: Mapping[str, Driver],
+        clock: HostClock,
+        *,
+        encoding: ImageEncoding = "png",
+        png_level: int = 1,
+        jpeg_quality: int = 95,
+        queue_size: int = 4096,
+        image_queue_size: int = 64,
+        encoder_threads: int = 2,
+        attachments: Mapping[str, bytes] | None = None,
+        simulation_truth: SimulationTruth | None = None,
+        flush_span_s: float = FLUSH_SPAN_S,
+        writer_factory: Callable[[Path, SessionInfo, float], SessionWriter] | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.info = info
+        self.clock = clock
+        self.encoding: ImageEncoding = encoding
+        self.png_level = png_level
+        self.jpeg_quality = jpeg_quality
+        self.encoder_threads = encoder_threads
+        self.attachments = dict(attachments or {})
+        self.simulation_truth = simulation_truth
+        self.flush_span_s = flush_span_s
+        self._writer_factory = writer_factory or (
+            lambda p, i, span: SessionWriter(p, i, chunk_span_s=span)
+        )
+        self.streams = {
+            role: _Stream(role, drv, _silence_threshold_s(drv.settings))
+            for role, drv in drivers.items()
+        }
+        self._inbox: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
+        self._images: queue.Queue[Any] = queue.Queue(maxsize=image_queue_size)
+        self._stop = stop or threading.Event()
+        """Set to end the session (duration, signal, Ctrl-C, or a write error)."""
+        self._stop_readers = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._encoders: list[threading.Thread] = []
+        self._writer_thread: threading.Thread | None = None
+        self._writer: SessionWriter | None = None
+        self._write_error: SessionWriteError | None = None
+        self._events: list[str] = []
+        self._events_lock = threading.Lock()
+        self._events_reported = 0
+        self._written: dict[str, int] = {}
+        self._start_s = 0.0
+        self._stopped_s: float | None = None
+        self._status_lock = threading.Lock()
+
+    # -- public --------------------------------------------------------------------------------
+    @property
+    def stop_event(self) -> threading.Event:
+        """Set it (from any thread or a signal handler) to end the session cleanly."""
+        return self._stop
+
+    @property
+    def write_error(self) -> SessionWriteError | None:
+        """The write error that ended the session, if any."""
+        return self._write_error
+
+    def start(self) -> None:
+        """Open every device (refusing to start if one does not answer), create the session
+        file and start the threads."""
+        for p in (self.path, partial_path(self.path)):
+            if p.exists():
+                raise SessionExistsError(f"{p}: a session file is already there; not overwriting")
+        opened: list[Driver] = []
+        try:
+            for stream in self.streams.values():
+                stream.driver.open()
+                opened.append(stream.driver)
+            devices = {role: s.driver.device_info() for role, s in self.streams.items()}
+            info = self.info.model_copy(update={"devices": devices})
+            self.info = info
+            self._writer = self._writer_factory(self.path, info, self.flush_span_s)
+        except BaseException:
+            for drv in opened:
+                drv.close()
+            for stream in self.streams.values():
+                stream.driver.close()
+            raise
+        writer = self._writer
+        try:
+            for name, data in self.attachments.items():
+                writer.add_attachment(name, data, _media_type(name))
+            for stream in self.streams.values():
+                for name, data in stream.driver.attachments().items():
+                    writer.add_attachment(name, data, _media_type(name))
+            if self.simulation_truth is not None:
+                writer.add_simulation_truth(self.simulation_truth)
+            writer.flush()
+        except (OSError, SessionWriteError) as exc:
+            self._abort_start()
+            raise SessionWriteError(
+                f"{writer.partial}: writing the session header failed: {exc}"
+            ) from exc
+        self._start_s = time.monotonic()
+        now_ns = self.clock.now_ns()
+        for stream in self.streams.values():
+            stream.driver.counters.last_receive_ns = now_ns
+            stream.history.append((time.monotonic(), stream.driver.counters.snapshot()[0]))
+        self._writer_thread = threading.Thread(target=self._write_loop, name="recorder-writer")
+        self._writer_thread.start()
+        for i in range(self.encoder_threads):
+            t = threading.Thread(target=self._encode_loop, name=f"recorder-encoder-{i}")
+            t.start()
+            self._encoders.append(t)
+        for role, stream in self.streams.items():
+            t = threading.Thread(
+                target=self._read_loop, args=(stream,), name=f"recorder-reader-{role}"
+            )
+            t.start()
+            self._threads.append(t)
+
+    def _abort_start(self) -> None:
+        for stream in self.streams.values():
+            stream.driver.close()
+        if self._writer is not None:
+            with suppress(SessionWriteError):
+                self._writer.close()
+
+    def elapsed_s(self) -> float:
+        """Seconds since the threads started (until the session was told to stop)."""
+        if not self._start_s:
+            return 0.0
+        end = self._stopped_s if self._stopped_s is not None else time.monotonic()
+        return end - self._start_s
+
+    def run(
+        self, duration_s: float | None = None, on_tick: Callable[[], None] | None = None
+    ) -> None:
+        """Wait until ``duration_s`` passes or ``stop_event`` is set; ``on_tick`` 4 times a
+        second (the live display)."""
+        while not self._stop.is_set():
+            if duration_s is not None and self.elapsed_s() >= duration_s:
+                break
+            wait = 0.25
+            if duration_s is not None:
+                wait = max(min(wait, duration_s - self.elapsed_s()), 0.0)
+            self._stop.wait(wait)
+            if on_tick is not None:
+                on_tick()
+
+    def finish(self) -> RecordingResult:
+        """Stop the threads, close the devices and finish the file (rename from ``.partial``).
+
+        Raises ``SessionWriteError`` if writing failed during the session; the flushed part of
+        the file stays under the ``.partial`` name for ``acq recover``.
+        """
+        self._stop.set()
+        if self._stopped_s is None:
+            self._stopped_s = time.monotonic()
+        self._stop_readers.set()
+        for t in self._threads:
+            t.join()
+        for stream in self.streams.values():
+            stream.driver.close()
+        for _ in self._encoders:
+            self._images.put(_END)
+        for t in self._encoders:
+            t.join()
+        self._inbox.put(_END)
+        if self._writer_thread is not None:
+            self._writer_thread.join()
+        writer = self._writer
+        elapsed = self.elapsed_s()
+        status = self.status()
+        if writer is None:
+            raise AcquisitionError(f"{self.path}: the session was never started")
+        if self._write_error is not None:
+            with suppress(SessionWriteError):
+                writer.close()
+            raise SessionWriteError(
+                f"{self._write_error} — the session stopped after {elapsed:.1f} s; every chunk "
+                f"flushed before the error is in {writer.partial} (free space, then run "
+                f"`acq recover {writer.partial}`)"
+            ) from self._write_error
+        final = writer.finish()
+        return RecordingResult(
+            path=final,
+            elapsed_s=elapsed,
+            written=dict(self._written),
+            streams=status.streams,
+            events=list(self._events),
+        )
+
+    def status(self) -> RecorderStatus:
+        """The session's counters now (thread-safe; also what ``/diagnostics`` carries)."""
+        now = time.monotonic()
+        now_ns = self.clock.now_ns()
+        rows: list[StreamStatus] = []
+        warnings: list[str] = []
+        with self._status_lock:
+            for role, s in self.streams.items():
+                received, rejected, dropped = s.driver.counters.snapshot()
+                dropped += s.overflow
+                s.history.append((now, received))
+                while len(s.history) > 2 and now - s.history[1][0] >= 1.0:
+                    s.history.popleft()
+                t0, r0 = s.history[0]
+                rate = (received - r0) / (now - t0) if now - t0 > 0.05 else 0.0
+                last = s.driver.counters.last_receive_ns
+                silent_s = max((now_ns - last) / 1e9, 0.0) if last is not None else 0.0
+                self._track_silence(s, silent_s, now_ns)
+                if s.silent_since_ns is not None:
+                    warnings.append(f"{s.driver.describe()}: silent for {silent_s:.1f} s")
+                if dropped > s.last_dropped:
+                    warnings.append(f"{role}: {dropped - s.last_dropped} dropped since last check")
+                with s.lock:
+                    depth = s.pending
+                rows.append(
+                    StreamStatus(
+                        stream=role,
+                        received=received,
+                        rejected=rejected,
+                        dropped=dropped,
+                        queue_depth=max(depth, 0),
+                        rate_hz=max(rate, 0.0),
+                        silent_s=silent_s if s.silent_since_ns is not None else 0.0,
+                    )
+                )
+        writer = self._writer
+        return RecorderStatus(
+            elapsed_s=self.elapsed_s(),
+            file_size_bytes=writer.bytes_written if writer is not None else 0,
+            streams=rows,
+            warnings=warnings,
+        )
+
+    @property
+    def events(self) -> list[str]:
+        """Silences, resumptions and errors so far."""
+        with self._events_lock:
+            return list(self._events)
+
+    # -- internals -------------------------------------------------------------------------------
+    def _event(self, text: str) -> None:
+        with self._events_lock:
+            self._events.append(f"{self.elapsed_s():7.2f} s  {text}")
+
+    def _track_silence(self, s: _Stream, silent_s: float, now_ns: int) -> None:
+        if self._stop_readers.is_set():
+            return  # shutting down: the readers stopped, the devices did not fall silent
+        if s.silent_since_ns is None and silent_s > s.silence_s:
+            s.silent_since_ns = now_ns - int(silent_s * 1e9)
+            self._event(f"{s.driver.describe()}: silent (nothing for {silent_s:.1f} s)")
+        elif s.silent_since_ns is not None and silent_s <= s.silence_s:
+            gap = (now_ns - s.silent_since_ns) / 1e9
+            s.silent_since_ns = None
+            self._event(f"{s.driver.describe()}: resumed after about {gap:.1f} s")
+        _, _, dropped = s.driver.counters.snapshot()
+        s.last_dropped = dropped + s.overflow
+
+    def _read_loop(self, stream: _Stream) -> None:
+        driver = stream.driver
+        failures = 0
+        while not self._stop_readers.is_set():
+            try:
+                items = driver.read(READ_TIMEOUT_S)
+                failures = 0
+            except Exception as exc:  # a driver's failure must not end the other streams
+                failures += 1
+                if failures == 1:
+                    self._event(f"{driver.describe()}: read failed: {exc}")
+                self._stop_readers.wait(0.2)
+                continue
+            if not items:
+                continue
+            samples = [x for x in items if isinstance(x, Sample)]
+            if samples:
+                stream.add_pending(len(samples))
+                try:
+                    self._inbox.put((stream, samples), timeout=QUEUE_PUT_S)
+                except queue.Full:
+                    stream.add_overflow(len(samples))
+            for frame in items:
+                if isinstance(frame, Frame):
+                    stream.add_pending(1)
+                    try:
+                        self._images.put((stream, frame), timeout=QUEUE_PUT_S)
+                    except queue.Full:
+                        stream.add_overflow(1)
+
+    def _encode_loop(self) -> None:
+        _lower_thread_priority(ENCODER_NICENESS)
+        while True:
+            item = self._images.get()
+            if item is _END:
+                return
+            stream, frame = item
+            try:
+                data = encode_image(frame.image, self.encoding, self.png_level, self.jpeg_quality)
+            except AcquisitionError as exc:
+                stream.add_overflow(1)
+                self._event(str(exc))
+                continue
+            self._inbox.put((stream, _Encoded(frame, data)))
+
+    def _write_loop(self) -> None:
+        writer = self._writer
+        if writer is None:
+            return
+        next_status = time.monotonic() + 1.0
+        next_check = time.monotonic() + 0.25
+        while True:
+            try:
+                item = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                item = None
+            if item is _END:
+                break
+            try:
+                if item is not None:
+                    self._write_item(writer, item)
+                if self._write_error is None:
+                    writer.tick()
+                    if time.monotonic() >= next_check:
+                        next_check += 0.25
+                        self.status()  # notices silences and resumptions promptly
+                    if time.monotonic() >= next_status:
+                        next_status += 1.0
+                        writer.write(topics.DIAGNOSTICS, self._diagnostics(), self.clock.now_ns())
+                        self._count(topics.DIAGNOSTICS)
+            except SessionWriteError as exc:
+                if self._write_error is None:
+                    self._write_error = exc
+                    self._event(f"write failed, stopping: {exc}")
+                    self._stop.set()
+        if self._write_error is None:
+            try:
+                writer.write(topics.DIAGNOSTICS, self._diagnostics(), self.clock.now_ns())
+                self._count(topics.DIAGNOSTICS)
+            except SessionWriteError as exc:
+                self._write_error = exc
+
+    def _diagnostics(self) -> RecorderStatus:
+        """The status now, its warnings followed by the events since the last one written."""
+        status = self.status()
+        with self._events_lock:
+            new = self._events[self._events_reported :]
+            self._events_reported = len(self._events)
+        return status.model_copy(update={"warnings": [*status.warnings, *new]})
+
+    def _count(self, topic: str) -> None:
+        self._written[topic] = self._written.get(topic, 0) + 1
+
+    def _write_item(self, writer: SessionWriter, item: tuple[_Stream, Any]) -> None:
+        stream, payload = item
+        if isinstance(payload, _Encoded):
+            stream.add_pending(-1)
+            if self._write_error is not None:
+                return
+            f = payload.frame
+            writer.write_image(
+                topics.CAMERA_IMAGE,
+                payload.data,
+                self.encoding,
+                f.host_time_ns,
+                sequence=f.frame_index,
+            )
+            height, width = f.image.shape[:2]
+            info = FrameInfo(
+                frame_index=f.frame_index,
+                device_time_s=f.device_time_s,
+                width=width,
+                height=height,
+                encoding=self.encoding,
+                dropped_before=f.dropped_before,
+            )
+            writer.write(topics.CAMERA_FRAME_INFO, info, f.host_time_ns, f.frame_index)
+            self._count(topics.CAMERA_IMAGE)
+            self._count(topics.CAMERA_FRAME_INFO)
+            return
+        samples: list[Sample] = payload
+        stream.add_pending(-len(samples))
+        if self._write_error is not None:
+            return
+        for sample in samples:
+            writer.write(sample.topic, sample.message, sample.host_time_ns, sample.sequence)
+            self._count(sample.topic)
+
+
+def _lower_thread_priority(increment: int) -> None:
+    """Raise this thread's niceness by ``increment`` (Linux schedules threads one by one), so
+    that on a starved machine the encoders yield to the readers and the writer: frames are then
+    dropped (and counted) before force or robot-state samples are. Best effort elsewhere."""
+    try:
+        tid = threading.get_native_id()
+        current = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(current + increment, 19))
+    except (OSError, AttributeError):
+        pass
+
+
+def _media_type(name: str) -> str:
+    if name.endswith(".toml"):
+        return "application/toml"
+    if name.endswith(".xml"):
+        return "application/xml"
+    if name.endswith(".json"):
+        return "application/json"
+    return "application/octet-stream"
+
+
+@contextmanager
+def stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """While inside, SIGTERM and SIGINT set ``stop`` (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def make_drivers(rig: RigConfig, clock: HostClock) -> dict[str, Driver]:
+    """The rig's three drivers, by role, from the registry (not yet opened)."""
+    load_builtin_drivers()
+    return {
+        "force_sensor": driver_class(rig.force_sensor.driver)(rig.force_sensor, clock),
+        "psm": driver_class(rig.psm.driver)(rig.psm, clock),
+        "camera": driver_class(rig.camera.driver)(rig.camera, clock),
+    }
+
+
+def record_session(
+    rig: RigConfig,
+    *,
+    clip: ClipName,
+    out_dir: Path,
+    duration_s: float | None = None,
+    operator: str = "",
+    notes: str = "",
+    rig_toml: bytes = b"",
+    geometry: RigGeometry | None = None,
+    simulated: bool = False,
+    simulation_truth: SimulationTruth | None = None,
+    encoding: ImageEncoding | None = None,
+    drivers: Mapping[str, Driver] | None = None,
+    clock: HostClock | None = None,
+    on_tick: Callable[[Recorder], None] | None = None,
+    stop: threading.Event | None = None,
+    handle_signals: bool = True,
+    writer_factory: Callable[[Path, SessionInfo, float], SessionWriter] | None = None,
+    extra_streams: Mapping[str, Driver] | None = None,
+) -> RecordingResult:
+    """Record one session of ``clip`` into ``out_dir/CLIP.mcap`` until ``duration_s`` passes,
+    ``stop`` is set, SIGTERM or Ctrl-C.
+
+    ``geometry`` defaults to the rig configuration's ``[geometry]``, else to
+    ``default_geometry(rig)`` (a placeholder for a real rig).
+    ``on_tick`` is called about 4 times a second with the recorder (for a live display).
+    ``extra_streams`` are recorded beside the rig's devices (a simulated rig's contact truth).
+    """
+    clock = clock or HostClock()
+    path = Path(out_dir) / f"{clip.name}.mcap"
+    for p in (path, partial_path(path)):
+        if p.exists():
+            raise SessionExistsError(f"{p}: a session file is already there; not overwriting")
+    if drivers is None:
+        drivers = make_drivers(rig, clock)
+    if extra_streams:
+        drivers = {**drivers, **extra_streams}
+    info = SessionInfo(
+        clip=clip,
+        operator=operator,
+        notes=notes,
+        start_time_ns=clock.start_ns,
+        rig=geometry or rig.geometry or default_geometry(rig),
+        software_version=software_version(),
+        simulated=simulated,
+        latency_s=device_latencies(rig, simulation_truth),
+    )
+    attachments = {topics.RIG_CONFIG_ATTACHMENT: rig_toml} if rig_toml else {}
+    chosen: ImageEncoding = encoding or rig.camera.encoding
+    recorder = Recorder(
+        path,
+        info,
+        drivers,
+        clock,
+        encoding=chosen,
+        png_level=rig.camera.png_level,
+        jpeg_quality=rig.camera.jpeg_quality,
+        queue_size=rig.recorder.queue_size,
+        image_queue_size=rig.recorder.image_queue_size,
+        encoder_threads=rig.recorder.encoder_threads,
+        attachments=attachments,
+        simulation_truth=simulation_truth,
+        flush_span_s=min(FLUSH_SPAN_S, rig.recorder.chunk_seconds),
+        writer_factory=writer_factory,
+        stop=stop,
+    )
+    recorder.start()
+    tick = (lambda: on_tick(recorder)) if on_tick is not None else None
+    with stop_on_signals(recorder.stop_event) if handle_signals else _nothing():
+        try:
+            with suppress(KeyboardInterrupt):
+                recorder.run(duration_s, tick)
+        except BaseException:
+            with suppress(AcquisitionError):
+                recorder.finish()  # stop the threads and devices; keep the .partial file
+            raise
+        return recorder.finish()
+
+
+@contextmanager
+def _nothing() -> Iterator[None]:
+    yield

@@ -1,0 +1,330 @@
+"""Live acquisition commands: ``acq record``, ``acq fake``, ``acq recover``."""
+
+from __future__ import annotations
+
+import threading
+import time
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.live import Live
+
+from cli.errors import domain_errors, fail
+
+err_console = Console(stderr=True)
+
+
+class Encoding(StrEnum):
+    """Image encoding of the camera stream."""
+
+    png = "png"
+    jpeg = "jpeg"
+
+
+class FakeDevice(StrEnum):
+    """A device ``acq fake`` can emulate."""
+
+    netft = "netft"
+    netcan = "netcan"
+    dvrk = "dvrk"
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(p) for p in text.lower().split("x"))
+    except ValueError:
+        raise fail(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 960x540") from None
+    if w <= 0 or h <= 0:
+        raise fail(f"--size {text!r}: width and height must be positive")
+    return w, h
+
+
+def _fault_plan(
+    silence: list[str], garbage_hz: float, wrong_header_hz: float, truncate_p: float, dup_p: float
+) -> object:
+    from acquisition.fakes.faults import FaultPlan, FaultWindow
+
+    windows = []
+    for text in silence:
+        try:
+            start, duration = (float(p) for p in text.split(":"))
+            windows.append(FaultWindow(start_s=start, duration_s=duration))
+        except ValueError:
+            raise fail(f"--silence {text!r}: expected START:DURATION in seconds") from None
+    return FaultPlan(
+        silences=tuple(windows),
+        garbage_rate_hz=garbage_hz,
+        wrong_header_rate_hz=wrong_header_hz,
+        truncate_probability=truncate_p,
+        duplicate_probability=dup_p,
+    )
+
+
+def record(
+    clip: Annotated[str, typer.Option("--clip", help="Clip name, e.g. C_M1_T1_03.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder the session file goes into.")],
+    rig: Annotated[
+        Path | None,
+        typer.Option("--rig", help="Rig configuration TOML (default with --simulated: shipped)."),
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", min=0.1, help="Stop after S seconds.")
+    ] = None,
+    operator: Annotated[str, typer.Option("--operator", help="Who recorded it.")] = "",
+    notes: Annotated[str, typer.Option("--notes", help="Free text for the session.")] = "",
+    simulated: Annotated[
+        bool, typer.Option("--simulated", help="Start the fakes of a simulated rig for the clip.")
+    ] = False,
+    encoding: Annotated[
+        Encoding | None, typer.Option("--encoding", help="Camera images: png or jpeg.")
+    ] = None,
+    size: Annotated[str, typer.Option("--size", help="Simulated camera WIDTHxHEIGHT.")] = "960x540",
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated clip.")] = 0,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No live display.")] = False,
+) -> None:
+    """Record one session (force sensor, PSM, camera) into OUT/CLIP.mcap until Ctrl-C,
+    SIGTERM or --duration.
+
+    Example: acq record --simulated --clip C_M1_T1_01 --duration 60 --out sessions/
+    """
+    from acquisition.clock import HostClock
+    from acquisition.display import render_status
+    from acquisition.drivers.base import Driver
+    from acquisition.errors import SessionExistsError
+    from acquisition.recorder import Recorder, record_session
+    from schemas.conditions import ClipName
+    from schemas.rig import RigConfig, load_rig_config
+    from schemas.session import RigGeometry, SimulationTruth
+
+    with domain_errors():
+        clip_name = ClipName.parse(clip)
+        if rig is not None:
+            rig_config = load_rig_config(rig)
+            rig_toml = rig.read_bytes()
+        elif simulated:
+            from acquisition.fakes.rig import simulated_rig_config, simulated_rig_text
+
+            rig_config = simulated_rig_config()
+            rig_toml = simulated_rig_text().encode()
+        else:
+            raise fail("--rig is required (or --simulated for the shipped simulated rig)")
+        live: Live | None = None
+
+        def tick(recorder: Recorder) -> None:
+            if live is not None:
+                live.update(render_status(recorder.status(), recorder.path))
+
+        def run(
+            config: RigConfig,
+            geometry: RigGeometry | None = None,
+            truth: SimulationTruth | None = None,
+            clock: HostClock | None = None,
+            extra: dict[str, Driver] | None = None,
+        ) -> None:
+            nonlocal live
+            live = None if quiet else Live(console=err_console, refresh_per_second=4)
+            if live is not None:
+                live.start()
+            try:
+                result = record_session(
+                    config,
+                    clip=clip_name,
+                    out_dir=out,
+                    duration_s=duration,
+                    operator=operator,
+                    notes=notes,
+                    rig_toml=rig_toml,
+                    encoding=encoding.value if encoding is not None else None,
+                    on_tick=tick,
+                    geometry=geometry,
+                    simulated=truth is not None,
+                    simulation_truth=truth,
+                    clock=clock,
+                    extra_streams=extra,
+                )
+            finally:
+                if live is not None:
+                    live.stop()
+            for event in result.events:
+                err_console.print(f"  {event}")
+            total = sum(result.written.values())
+            print(f"wrote {result.path} ({result.elapsed_s:.1f} s, {total} messages)")
+            for s in result.streams:
+                print(
+                    f"  {s.stream}: received {s.received}, rejected {s.rejected}, "
+                    f"dropped {s.dropped}"
+                )
+
+        target = out / f"{clip_name.name}.mcap"
+        for existing in (target, target.with_name(target.name + ".partial")):
+            if existing.exists():  # before starting any fake
+                raise SessionExistsError(f"{existing}: a session file is already there")
+        if simulated:
+            from acquisition.fakes.rig import SimulatedRig
+
+            width, height = _size(size)
+            camera = rig_config.camera.model_copy(
+                update={
+                    "driver": "sim",
+                    "source": str(rig_config.camera.source)
+                    if rig_config.camera.driver == "sim"
+                    else "simulated-rig",
+                    "width": width,
+                    "height": height,
+                }
+            )
+            rig_config = rig_config.model_copy(update={"camera": camera})
+            clip_s = min(duration, 120.0) if duration is not None else 120.0
+            with SimulatedRig(
+                clip_name,
+                seed,
+                rig_config,
+                (width, height),
+                clip_seconds=max(clip_s, 1.0),
+                free_ports=rig is None,
+                fakes_process=True,
+            ) as sim:
+                clock = HostClock()
+                contact: dict[str, Driver] = {"simulation": sim.truth_stream(clock)}
+                run(sim.rig_config, sim.clip.geometry, sim.truth, clock, contact)
+        else:
+            run(rig_config)
+
+
+def fake(
+    device: Annotated[FakeDevice, typer.Argument(help="netft, netcan or dvrk.")],
+    clip: Annotated[str, typer.Option("--clip", help="Clip whose simulation feeds it.")] = (
+        "C_M1_T1_01"
+    ),
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    rig: Annotated[
+        Path | None, typer.Option("--rig", help="Take host and ports from this rig TOML.")
+    ] = None,
+    host: Annotated[str, typer.Option("--host", help="Loopback address.")] = "127.0.0.1",
+    port: Annotated[
+        int | None, typer.Option("--port", help="RDT port (netft) or destination port (dvrk).")
+    ] = None,
+    http_port: Annotated[int, typer.Option("--http-port", help="netft HTTP port.")] = 49180,
+    tcp_port: Annotated[int, typer.Option("--tcp-port", help="netft TCP port.")] = 49151,
+    rate: Annotated[int, typer.Option("--rate", help="netft RDT rate, Hz (≤ 7000).")] = 1000,
+    channel: Annotated[str, typer.Option("--channel", help="netcan CAN channel.")] = "vcan0",
+    interface: Annotated[
+        str,
+        typer.Option(
+            "--interface",
+            help="netcan python-can interface (not 'virtual': it reaches only its own process).",
+        ),
+    ] = "socketcan",
+    silence: Annotated[
+        list[str] | None, typer.Option("--silence", help="START:DURATION s of silence.")
+    ] = None,
+    garbage_hz: Annotated[float, typer.Option("--garbage-hz", min=0.0)] = 0.0,
+    wrong_header_hz: Annotated[float, typer.Option("--wrong-header-hz", min=0.0)] = 0.0,
+    truncate_p: Annotated[float, typer.Option("--truncate-p", min=0.0, max=1.0)] = 0.0,
+    duplicate_p: Annotated[float, typer.Option("--duplicate-p", min=0.0, max=1.0)] = 0.0,
+    clip_seconds: Annotated[float, typer.Option("--clip-seconds", min=1.0)] = 120.0,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Stop after S seconds (else Ctrl-C).")
+    ] = None,
+) -> None:
+    """Run one device fake standalone, fed by a simulated clip, until Ctrl-C.
+
+    Example: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it)
+    """
+    from acquisition.fakes.dvrk import DvrkFake
+    from acquisition.fakes.faults import FaultPlan
+    from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
+    from acquisition.sim import simulate_clip
+    from schemas.conditions import ClipName
+    from schemas.rig import load_rig_config
+
+    with domain_errors():
+        plan = _fault_plan(silence or [], garbage_hz, wrong_header_hz, truncate_p, duplicate_p)
+        if not isinstance(plan, FaultPlan):
+            raise TypeError("fault plan")
+        clip_name = ClipName.parse(clip)
+        config = load_rig_config(rig) if rig is not None else None
+        print(f"simulating {clip_name.name} ({clip_seconds:g} s, seed {seed}) ...")
+        sim = simulate_clip(clip_name, seed=seed, clip_seconds=clip_seconds, image_size=(64, 36))
+        stop = threading.Event()
+        if device is FakeDevice.dvrk:
+            dest = port or (config.psm.port if config else 48051)
+            target = host if config is None else config.psm.bind_host
+            target = "127.0.0.1" if target in ("0.0.0.0", "") else target
+            running: object = DvrkFake(sim, host=target, port=dest, faults=plan)
+            what = f"dVRK streamer fake sending to udp://{target}:{dest} at 200 Hz"
+        elif device is FakeDevice.netft:
+            fs = config.force_sensor if config else None
+            ports = (
+                (fs.rdt_port, fs.http_port, fs.calibration_port)
+                if fs is not None and fs.driver == "netft"
+                else (49152 if port is None else port, http_port, tcp_port)
+            )
+            running = FakeNetFT(
+                wrench_source_from_clip(sim),
+                host=host,
+                rdt_port=ports[0],
+                http_port=ports[1],
+                tcp_port=ports[2],
+                rate_hz=rate,
+                faults=plan,
+            )
+            what = ""
+        else:
+            from acquisition.fakes.netcan import FakeNetCAN
+
+            fs = config.force_sensor if config else None
+            if fs is not None and fs.driver == "netcan":
+                interface, channel = fs.interface, fs.channel
+            running = FakeNetCAN(
+                wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
+            )
+            what = f"Net CANbus fake on {interface}/{channel}"
+        with running:  # type: ignore[attr-defined]
+            if isinstance(running, FakeNetFT):
+                what = (
+                    f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
+                    f"{running.http_port}, TCP calibration {running.tcp_port}, {rate} Hz"
+                )
+            print(f"{what}; Ctrl-C to stop", flush=True)
+            t0 = time.monotonic()
+            try:
+                while not stop.wait(0.2):
+                    if duration is not None and time.monotonic() - t0 >= duration:
+                        break
+            except KeyboardInterrupt:
+                pass
+        print("stopped")
+
+
+def recover(
+    file: Annotated[Path, typer.Argument(help="A truncated recording (NAME.mcap.partial).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output (default: NAME.mcap next to it).")
+    ] = None,
+) -> None:
+    """Turn a truncated recording into a finished session file, keeping every whole chunk.
+
+    Example: acq recover sessions/C_M1_T1_03.mcap.partial
+    """
+    from acquisition.recover import recover_session
+
+    with domain_errors():
+        report = recover_session(file, out)
+        state = "complete" if report.complete else f"truncated ({report.stopped_at})"
+        print(
+            f"recovered {report.output}: kept {report.kept_s:.2f} s, {report.messages} messages "
+            f"on {len(report.per_topic)} topics; source was {state}"
+        )
+        for topic, n in sorted(report.per_topic.items()):
+            print(f"  {topic}: {n}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``record``, ``fake`` and ``recover`` to ``app``."""
+    app.command("record")(record)
+    app.command("fake")(fake)
+    app.command("recover")(recover)

@@ -1,0 +1,331 @@
+"""The dVRK sawSocketStreamer driver: payload parsers, the stateful parser, the driver."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from acquisition.clock import HostClock
+from acquisition.drivers.base import Sample
+from acquisition.drivers.dvrk import (
+    DvrkDriver,
+    StreamerParser,
+    parse_payload,
+    quaternion_to_rotation,
+    rotation_to_quaternion,
+)
+from acquisition.errors import AcquisitionError, DeviceConnectionError
+from acquisition.fakes.dvrk import DvrkFake
+from acquisition.fakes.rig import free_udp_port
+from acquisition.sim import SimulatedClip, simulate_clip
+from schemas import topics
+from schemas.conditions import ClipName
+from schemas.messages import Jacobian, JointState, PoseSample, TwistSample, WrenchSample
+from schemas.rig import DvrkSettings
+
+JS = {
+    "Name": ["a", "b"],
+    "Position": [0.1, 0.2],
+    "Velocity": [0.0, 1.0],
+    "Effort": [0.5, -0.5],
+    "Timestamp": 12.5,
+    "AutomaticTimestamp": True,
+    "Valid": True,
+}
+CP = {
+    "Position": {"Rotation": [[1, 0, 0], [0, 0, -1], [0, 1, 0]], "Translation": [0.1, 0.2, -0.1]},
+    "MovingFrame": "PSM2",
+    "ReferenceFrame": "PSM2_base",
+    "Timestamp": 3.0,
+    "Valid": True,
+}
+
+
+def datagram(command: str, payload: object) -> bytes:
+    return json.dumps({command: payload}).encode() + b"\n"
+
+
+@pytest.fixture(scope="module")
+def clip() -> SimulatedClip:
+    return simulate_clip(
+        ClipName.parse("C_M1_T1_01"), seed=3, clip_seconds=2.0, image_size=(32, 18)
+    )
+
+
+# -- rotation -------------------------------------------------------------------------------------
+@given(
+    st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
+        lambda q: sum(v * v for v in q) > 0.01
+    )
+)
+def test_rotation_quaternion_round_trip(q: list[float]) -> None:
+    r = quaternion_to_rotation(q)
+    back = rotation_to_quaternion(r)
+    n = math.sqrt(sum(v * v for v in q))
+    expected = [v / n for v in q]
+    if expected[3] < 0:
+        expected = [-v for v in expected]
+    assert back[3] >= 0
+    # q and -q are the same rotation; w = 0 leaves the sign free
+    assert np.allclose(back, expected, atol=1e-6) or np.allclose(
+        back, [-v for v in expected], atol=1e-6
+    )
+
+
+def test_half_turn_quaternion_is_stable() -> None:
+    q = rotation_to_quaternion([[-1, 0, 0], [0, -1, 0], [0, 0, 1]])
+    assert np.allclose(np.abs(q), [0, 0, 1, 0], atol=1e-12)
+
+
+# -- payload layouts ------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "command", ["measured_js", "setpoint_js", "jaw/measured_js", "jaw/setpoint_js"]
+)
+def test_joint_state_layout(command: str) -> None:
+    msg = parse_payload(command, JS)
+    assert isinstance(msg, JointState)
+    assert msg.name == ["a", "b"] and msg.position == [0.1, 0.2] and msg.effort == [0.5, -0.5]
+    assert msg.device_time_s == 12.5 and msg.valid
+
+
+def test_joint_state_nulls_and_unknown_keys() -> None:
+    payload = {
+        "Position": [1.0] * 6,
+        "Velocity": None,
+        "Effort": None,
+        "Timestamp": None,
+        "Extra": 1,
+    }
+    msg = parse_payload("measured_js", payload)
+    assert isinstance(msg, JointState)
+    assert msg.velocity == [] and msg.effort == [] and msg.device_time_s is None
+    assert msg.name == list(topics.PSM_JOINT_NAMES)
+
+
+def test_pose_layout_row_major() -> None:
+    msg = parse_payload("measured_cp", CP)
+    assert isinstance(msg, PoseSample)
+    assert msg.position_m == [0.1, 0.2, -0.1]
+    # a +90° turn about x: (sin 45°, 0, 0, cos 45°); a transposed read would give the opposite sign
+    assert np.allclose(msg.orientation_xyzw, [math.sqrt(0.5), 0, 0, math.sqrt(0.5)])
+    assert msg.reference_frame == "PSM2_base"
+
+
+def test_twist_layout() -> None:
+    msg = parse_payload(
+        "local/measured_cv",
+        {"VelocityLinear": [1, 2, 3], "VelocityAngular": [4, 5, 6], "Timestamp": 1},
+    )
+    assert isinstance(msg, TwistSample)
+    assert msg.linear_mps == [1, 2, 3] and msg.angular_radps == [4, 5, 6]
+
+
+def test_wrench_layouts_and_null() -> None:
+    msg = parse_payload("body/measured_cf", {"Force": [1, 2, 3, 4, 5, 6], "Timestamp": 2})
+    assert isinstance(msg, WrenchSample)
+    assert msg.force_n == [1, 2, 3] and msg.torque_nm == [4, 5, 6] and msg.frame_id == "body"
+    assert parse_payload("body/measured_cf", None) is None
+    assert parse_payload("measured_cs", {"Force": None, "Timestamp": 1}) is None
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        [[float(6 * r + c) for c in range(6)] for r in range(6)],
+        [float(i) for i in range(36)],
+        {"Jacobian": [[float(6 * r + c) for c in range(6)] for r in range(6)], "Timestamp": 4.0},
+    ],
+)
+def test_jacobian_layouts(payload: object) -> None:
+    msg = parse_payload("body/jacobian", payload)
+    assert isinstance(msg, Jacobian)
+    assert msg.data == [float(i) for i in range(36)]
+
+
+@pytest.mark.parametrize(
+    ("command", "payload"),
+    [
+        ("measured_js", {"Position": "x"}),
+        ("measured_js", {"Position": [1, 2], "Effort": [1]}),
+        ("measured_js", {"Position": []}),
+        ("measured_cp", {"Position": {"Rotation": [[1, 0], [0, 1]], "Translation": [0, 0, 0]}}),
+        ("measured_cp", {"Position": {"Rotation": [[0] * 3] * 3, "Translation": [0, 0, 0]}}),
+        ("local/measured_cv", {"VelocityLinear": [1, 2]}),
+        ("body/measured_cf", {"Force": [1, 2, 3]}),
+        ("body/jacobian", [[1.0] * 6] * 5),
+        ("measured_js", {"Position": [1.0], "Timestamp": "now"}),
+    ],
+)
+def test_malformed_payloads_are_rejected(command: str, payload: object) -> None:
+    parser = StreamerParser()
+    result = parser.parse(datagram(command, payload))
+    assert result.rejected == 1 and not result.messages
+
+
+# -- the stateful parser --------------------------------------------------------------------------
+def test_duplicate_and_out_of_order_rejected_gap_counted_dropped() -> None:
+    parser = StreamerParser(rate_hz=200.0)
+    stamps = [1.000, 1.005, 1.005, 1.0025, 1.020]
+    results = [parser.parse(datagram("measured_js", {**JS, "Timestamp": t})) for t in stamps]
+    assert [len(r.messages) for r in results] == [1, 1, 0, 0, 1]
+    assert sum(r.rejected for r in results) == 2
+    assert results[-1].dropped == 2  # 1.010 and 1.015 never came
+
+
+def test_timestamps_are_tracked_per_command() -> None:
+    parser = StreamerParser()
+    assert parser.parse(datagram("measured_js", JS)).messages
+    assert parser.parse(datagram("setpoint_js", JS)).messages  # same stamp, other command
+
+
+def test_bare_jacobian_duplicate_is_rejected() -> None:
+    parser = StreamerParser()
+    data = datagram("body/jacobian", [[1.0] * 6] * 6)
+    assert parser.parse(data).messages
+    assert parser.parse(data).rejected == 1
+    assert parser.parse(datagram("body/jacobian", [[2.0] * 6] * 6)).messages
+
+
+def test_measured_cs_fills_in_only_while_measured_cf_is_null() -> None:
+    parser = StreamerParser()
+    cs = {"Force": [1, 2, 3, 4, 5, 6], "Timestamp": 1.0}
+    assert parser.parse(datagram("body/measured_cf", None)).messages == []
+    out = parser.parse(datagram("measured_cs", cs)).messages
+    assert [t for t, _ in out] == [topics.PSM_MEASURED_CF]
+    parser.parse(datagram("body/measured_cf", {"Force": [0] * 6, "Timestamp": 1.5}))
+    assert parser.parse(datagram("measured_cs", {**cs, "Timestamp": 2.0})).messages == []
+
+
+def test_unknown_commands_ignored_not_rejected() -> None:
+    result = StreamerParser().parse(datagram("measured_cs_other", {"x": 1}))
+    assert result.ignored == 1 and result.rejected == 0
+
+
+@given(st.binary(max_size=300))
+def test_arbitrary_bytes_never_raise(data: bytes) -> None:
+    result = StreamerParser().parse(data)
+    assert result.rejected + result.ignored + len(result.messages) >= 0
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=5),
+    lambda children: (
+        st.lists(children, max_size=7) | st.dictionaries(st.text(max_size=9), children, max_size=5)
+    ),
+    max_leaves=40,
+)
+
+
+@settings(max_examples=100)
+@given(
+    st.sampled_from(
+        sorted(
+            [
+                "measured_js",
+                "jaw/setpoint_js",
+                "measured_cp",
+                "local/measured_cv",
+                "body/measured_cf",
+                "measured_cs",
+                "body/jacobian",
+            ]
+        )
+    ),
+    json_values,
+)
+def test_arbitrary_payloads_never_raise(command: str, payload: object) -> None:
+    try:
+        data = json.dumps({command: payload}).encode()
+    except ValueError:
+        return
+    result = StreamerParser().parse(data)
+    assert result.rejected + len(result.messages) <= 1
+
+
+@given(
+    st.sampled_from(
+        list(map(str.encode, [json.dumps({"measured_js": JS}), json.dumps({"measured_cp": CP})]))
+    ),
+    st.integers(1, 400),
+)
+def test_truncated_datagrams_are_rejected(full: bytes, cut: int) -> None:
+    cut = min(cut, len(full) - 1)
+    result = StreamerParser().parse(full[:cut])
+    assert result.rejected == 1 and not result.messages
+
+
+# -- the driver (contract: lifecycle, mute device, data from the fake) ---------------------
+def settings_for(port: int) -> DvrkSettings:
+    return DvrkSettings(driver="dvrk", bind_host="127.0.0.1", port=port)
+
+
+def test_driver_refuses_to_open_when_nothing_arrives() -> None:
+    port = free_udp_port()
+    driver = DvrkDriver(settings_for(port), HostClock(), open_timeout_s=0.3)
+    with pytest.raises(DeviceConnectionError, match=f"udp://127.0.0.1:{port}"):
+        driver.open()
+    assert not driver.is_open
+    driver.close()  # idempotent after a failed open
+
+
+def test_driver_lifecycle_and_every_topic(clip: SimulatedClip) -> None:
+    port = free_udp_port()
+    driver = DvrkDriver(settings_for(port), HostClock())
+    with pytest.raises(AcquisitionError):
+        driver.read(0.01)
+    with DvrkFake(clip, port=port) as fake, driver:
+        assert driver.is_open and "psm (dvrk)" in driver.describe()
+        samples: list[Sample] = []
+        deadline = time.monotonic() + 0.6
+        while time.monotonic() < deadline:
+            samples.extend(s for s in driver.read(0.05) if isinstance(s, Sample))
+    driver.close()
+    assert not driver.is_open
+    with pytest.raises(AcquisitionError):
+        driver.read(0.01)
+    by_topic: dict[str, list[Sample]] = {}
+    for s in samples:
+        by_topic.setdefault(s.topic, []).append(s)
+    expected = {
+        topics.PSM_MEASURED_JS,
+        topics.PSM_SETPOINT_JS,
+        topics.JAW_MEASURED_JS,
+        topics.JAW_SETPOINT_JS,
+        topics.PSM_MEASURED_CP,
+        topics.PSM_MEASURED_CV,
+        topics.PSM_MEASURED_CF,
+        topics.PSM_JACOBIAN,
+    }
+    assert set(by_topic) == expected
+    for topic, items in by_topic.items():
+        assert [s.sequence for s in items] == list(range(len(items))), topic
+        assert all(b.host_time_ns >= a.host_time_ns for a, b in itertools.pairwise(items))
+    js = by_topic[topics.PSM_MEASURED_JS]
+    assert len(js) > 10
+    first = js[0].message
+    assert isinstance(first, JointState)
+    i = int(np.argmin(np.abs(clip.psm.device_time_s - first.device_time_s)))
+    assert np.allclose(first.position, clip.psm.measured_position[i])
+    pose = by_topic[topics.PSM_MEASURED_CP][0].message
+    assert isinstance(pose, PoseSample)
+    q = clip.psm.tip_orientation_xyzw[i]
+    assert np.allclose(np.abs(np.dot(pose.orientation_xyzw, q)), 1.0, atol=1e-9)
+    c = driver.counters.snapshot()
+    assert c[0] == len(samples) and c[1] == 0 and fake.datagrams_sent > 0
+
+
+def test_driver_listening_port_taken_is_a_connection_error() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        other.bind(("127.0.0.1", 0))
+        port = other.getsockname()[1]
+        driver = DvrkDriver(settings_for(port), HostClock(), open_timeout_s=0.2)
+        with pytest.raises(DeviceConnectionError, match="cannot listen"):
+            driver.open()
