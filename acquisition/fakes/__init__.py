@@ -1,7 +1,8 @@
 """Device fakes: real implementations of the devices' wire protocols, on loopback or a
 virtual CAN bus, with fault injection (``faults``). Importing it registers the ``sim``
-camera driver."""
+camera driver. ``acquisition.fakes.rig`` (all fakes of a session) is imported on its own: it
+also runs as the fakes' child process (``python -m acquisition.fakes.rig``)."""
 
-from acquisition.fakes import camera, dvrk, faults, netcan, netft, rig
+from acquisition.fakes import camera, dvrk, faults, netcan, netft
 
-__all__ = ["camera", "dvrk", "faults", "netcan", "netft", "rig"]
+__all__ = ["camera", "dvrk", "faults", "netcan", "netft"]
