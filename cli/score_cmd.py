@@ -1,0 +1,210 @@
+"""``acq score``, ``acq explain`` and ``acq bench loop-rate``: judging trained estimators."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from cli.errors import domain_errors, fail
+
+_RUNTIMES = ("torch", "onnx")
+_BACKBONES = ("resnet18", "resnet50")
+
+bench_app = typer.Typer(
+    name="bench",
+    help="Benchmarks of the estimators (figures, not pass/fail).",
+    no_args_is_help=True,
+)
+
+
+def score(
+    dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset dir (acq curate).")],
+    runs: Annotated[
+        list[Path] | None,
+        typer.Argument(
+            metavar="RUN", help="Run directories (acq train, or a physics run: physics.json)."
+        ),
+    ] = None,
+    physics: Annotated[
+        bool,
+        typer.Option("--physics", help="Fit the physics baseline on train and add its row."),
+    ] = False,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Write table.md/csv, scores.json, PNGs here.")
+    ] = None,
+    batch_size: Annotated[int, typer.Option(help="Inference batch size.")] = 64,
+    device: Annotated[
+        str | None, typer.Option(help="cpu or cuda (default: cuda when available).")
+    ] = None,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG figures.")] = False,
+) -> None:
+    """RMSE per condition on the test splits, in the study's Table I layout.
+
+    RMSE per axis per clip, averaged per condition; the table shows the mean over fx fy fz.
+    Test clips lose their first 80 and last 10 frames unless curation trimmed them already.
+    The dVRK's own estimate is always a row.
+
+    Example: acq score --dataset dataset/ runs/s runs/vs runs/rnn --physics --out scores/
+    """
+    if batch_size <= 0:
+        raise fail(f"--batch-size must be positive, got {batch_size}")
+    for run in runs or []:
+        if not run.is_dir():
+            raise fail(f"run directory {run} does not exist")
+    from estimators.score import rich_table, score_dataset
+
+    status = Console(stderr=True).status("scoring the test splits …")
+    with domain_errors(), status:
+        report = score_dataset(
+            dataset,
+            list(runs or []),
+            out,
+            physics=physics,
+            batch_size=batch_size,
+            plots=not no_plots,
+            device=device,
+        )
+    console = Console()
+    if console.width < 160:
+        console = Console(width=160)
+    console.print(rich_table(report.scores))
+    for name, path in report.files.items():
+        console.print(f"{name}: {path}")
+
+
+def explain(
+    run: Annotated[Path, typer.Argument(help="A V or V+S run directory.")],
+    dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset dir (acq curate).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the heatmap PNGs.")],
+    frames: Annotated[int, typer.Option(help="Frames spread evenly over the split.")] = 4,
+    clip: Annotated[str | None, typer.Option(help="Explain this clip's frame instead.")] = None,
+    frame_index: Annotated[
+        int | None, typer.Option("--frame-index", help="Frame of --clip to explain.")
+    ] = None,
+    split: Annotated[str, typer.Option(help="Split to take frames from.")] = "test_seen",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+) -> None:
+    """Grad-CAM heatmaps of the last residual stage (layer4) for fx, fy and fz.
+
+    Example: acq explain runs/vs --dataset dataset/ --frames 6 --out cam/
+    """
+    if frames <= 0:
+        raise fail(f"--frames must be positive, got {frames}")
+    from estimators.explain import explain_run
+
+    with domain_errors():
+        results = explain_run(
+            run,
+            dataset,
+            out,
+            split=split,
+            frames=frames,
+            clip=clip,
+            frame_index=frame_index,
+            device=device,
+        )
+    console = Console()
+    for r in results:
+        console.print(f"{r.clip} frame {r.frame_index}: {', '.join(str(p) for p in r.files)}")
+
+
+def loop_rate(
+    iterations: Annotated[int, typer.Option(help="Timed iterations per model.")] = 1000,
+    warmup: Annotated[int, typer.Option(help="Untimed iterations first.")] = 10,
+    runtime: Annotated[str, typer.Option(help="torch (eager) or onnx (ONNX Runtime, CPU).")] = (
+        "torch"
+    ),
+    backbone: Annotated[str, typer.Option(help="resnet50 (study) or resnet18.")] = "resnet50",
+    backbone_width: Annotated[int, typer.Option(help="ResNet base width (64 = standard).")] = 64,
+    image_size: Annotated[int, typer.Option(help="Network input side, px.")] = 224,
+    frame_width: Annotated[int, typer.Option(help="Camera frame width, px.")] = 960,
+    frame_height: Annotated[int, typer.Option(help="Camera frame height, px.")] = 540,
+    device: Annotated[str, typer.Option(help="cpu or cuda (torch runtime only).")] = "cpu",
+    rnn_mode: Annotated[
+        str,
+        typer.Option(
+            help="window: LSTM over the last 60 cached steps each frame (as trained); stream: "
+            "one LSTM step from the carried state; reencode: the whole network on the last 60 "
+            "space-time images each frame."
+        ),
+    ] = "window",
+    seq_len: Annotated[int, typer.Option(help="RNN window, steps.")] = 60,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Also write the figures as JSON here.")
+    ] = None,
+) -> None:
+    """Time the study's online loop for V+S and the RNN: median and p95 rate, and their ratio.
+
+    Untrained weights (timing does not depend on them).
+
+    Example: acq bench loop-rate --iterations 1000 --runtime onnx --backbone resnet18
+    """
+    if runtime not in _RUNTIMES:
+        raise fail(f"--runtime {runtime!r}: expected one of {', '.join(_RUNTIMES)}")
+    if backbone not in _BACKBONES:
+        raise fail(f"--backbone {backbone!r}: expected one of {', '.join(_BACKBONES)}")
+    if rnn_mode not in ("window", "stream", "reencode"):
+        raise fail(f"--rnn-mode {rnn_mode!r}: expected window, stream or reencode")
+    if (
+        min(iterations, seq_len, image_size, backbone_width, frame_width, frame_height) <= 0
+        or warmup < 0
+    ):
+        raise fail("--iterations, --image-size, --backbone-width and frame sizes must be positive")
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from estimators.looprate import LoopSettings, run_loops
+
+    settings = LoopSettings(
+        iterations=iterations,
+        warmup=warmup,
+        runtime=runtime,  # type: ignore[arg-type]
+        backbone=backbone,
+        backbone_width=backbone_width,
+        image_size=image_size,
+        frame_width=frame_width,
+        frame_height=frame_height,
+        device=device,
+        rnn_mode=rnn_mode,  # type: ignore[arg-type]
+        seq_len=seq_len,
+    )
+    console = Console()
+    total = iterations + warmup
+    with domain_errors(), Progress(console=console, transient=True) as progress:
+        tasks = {
+            "vs": progress.add_task("V+S loop", total=total),
+            "rnn": progress.add_task("RNN loop", total=total),
+        }
+        report = run_loops(
+            settings, progress=lambda m, i: progress.update(tasks[m], completed=i + 1)
+        )
+    table = Table(title=f"Online loop rate ({runtime}, {backbone}, {image_size} px, {device})")
+    for col in ("model", "median Hz", "p95 Hz", "median ms", "p95 ms"):
+        table.add_column(col, justify="right" if col != "model" else "left")
+    for r in (report.vs, report.rnn):
+        table.add_row(
+            r.model,
+            f"{r.median_hz:.1f}",
+            f"{r.p95_hz:.1f}",
+            f"{r.median_ms:.2f}",
+            f"{r.p95_ms:.2f}",
+        )
+    console.print(table)
+    console.print(f"V+S / RNN median rate ratio: {report.ratio:.2f}")
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(report.to_dict(), indent=2) + "\n", encoding="utf-8")
+
+
+bench_app.command("loop-rate")(loop_rate)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``score``, ``explain`` and the ``bench`` group to ``app``."""
+    app.command("score")(score)
+    app.command("explain")(explain)
+    app.add_typer(bench_app, name="bench")
