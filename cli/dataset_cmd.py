@@ -126,4 +126,7 @@ def verify(
 def register(app: typer.Typer) -> None:
     """Add ``manifest`` and ``verify`` to ``app``."""
     app.command("manifest")(manifest)
-    app.command("verify")(verify)
+    app.command(
+        "verify",
+        short_help="Check every shard of a dataset against its info.json and say what is wrong.",
+    )(verify)

@@ -325,6 +325,9 @@ def recover(
 
 def register(app: typer.Typer) -> None:
     """Add ``record``, ``fake`` and ``recover`` to ``app``."""
-    app.command("record")(record)
+    app.command(
+        "record",
+        short_help="Record one session from the rig (or the simulated rig) into one MCAP file.",
+    )(record)
     app.command("fake")(fake)
     app.command("recover")(recover)
