@@ -85,6 +85,6 @@ def simulate(
 
 def register(app: typer.Typer) -> None:
     """Add ``simulate`` to ``app``."""
-    app.command(help="Write simulated sessions (the simulated rig), faster than real time.")(
+    app.command(short_help="Write simulated sessions (the simulated rig), faster than real time.")(
         simulate
     )
