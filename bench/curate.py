@@ -1,0 +1,152 @@
+"""Benchmark of ``acq curate``: frames per second per worker, against the codec floor.
+
+The floor is what the same frames cost to decode, crop, resize and PNG-encode alone (the
+``dataset.images`` calls curation makes, nothing else), measured in the same run with the same
+number of processes. Curation adds hashing the source, reading and decoding every stream,
+clock fits, filtering, resampling, the per-clip cache and the shards. Done means curation within
+25% of the floor (ratio ≥ 0.75).
+
+Run: ``.venv/bin/python bench/curate.py`` (simulates 960×540 sessions into a temporary folder;
+``--sessions DIR`` reuses sessions from ``acq simulate``). The machine may be shared: figures
+from one run compare with each other, not with another run's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from dataset.curate import curate_dataset, image_plan
+from dataset.images import ImagePlan, process_frame
+from dataset.reader import SessionReader
+from schemas.conditions import ClipName
+from schemas.dataset import CurationParameters
+from schemas.manifest import ManifestSource, Split, SplitManifest
+
+
+def simulate(directory: Path, clips: int, seconds: float) -> list[Path]:
+    """``clips`` simulated 960×540 sessions of ``seconds`` each."""
+    from acquisition.sim import simulate_clip
+    from acquisition.simulate import write_simulated_session
+
+    paths = []
+    for i in range(clips):
+        name = ClipName.parse(f"C_M1_T1_{i + 1:02d}")
+        path = directory / f"{name.name}.mcap"
+        if not path.exists():
+            clip = simulate_clip(name, seed=0, clip_seconds=seconds, image_size=(960, 540))
+            write_simulated_session(clip, path)
+        paths.append(path)
+    return paths
+
+
+_BARRIER: Any = None
+
+
+def _set_barrier(barrier: Any) -> None:
+    global _BARRIER  # noqa: PLW0603 (one per floor process)
+    _BARRIER = barrier
+
+
+def floor_worker(paths: list[Path], params: CurationParameters) -> tuple[int, float]:
+    """(frames, seconds) to decode, crop, resize and encode these sessions' frames alone.
+
+    The frames are read first (not timed); all floor processes then start together.
+    """
+    jobs: list[tuple[Path, int, str, bytes, ImagePlan]] = []
+    for path in paths:
+        with SessionReader(path) as reader:
+            info = reader.info
+            cam = reader.read_arrays(images=True).camera
+        plan = image_plan(params, info, int(cam.width[0]), int(cam.height[0]))
+        jobs.extend(
+            (path, i, fmt, data, plan)
+            for i, (fmt, data) in enumerate(zip(cam.formats, cam.images, strict=True))
+        )
+    _BARRIER.wait()
+    t0 = time.perf_counter()
+    for path, i, fmt, data, plan in jobs:
+        process_frame(data, fmt, plan, f"{path}: frame {i}")
+    return len(jobs), time.perf_counter() - t0
+
+
+def floor_fps(paths: list[Path], params: CurationParameters, workers: int) -> float:
+    """Floor frames per second per worker, ``workers`` processes running at once, each with
+    its share of the sessions (as the curation workers get them)."""
+    ctx = get_context("spawn")  # so that curation starts its own fork server, as the CLI does
+    barrier = ctx.Barrier(workers)
+    shares = [paths[w::workers] for w in range(workers)]
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_set_barrier, initargs=(barrier,)
+    ) as pool:
+        results = list(pool.map(floor_worker, shares, [params] * workers))
+    return sum(frames / seconds for frames, seconds in results) / workers
+
+
+def curate_fps(paths: list[Path], params: CurationParameters, workers: int, tmp: Path) -> float:
+    """Curation frames per second per worker, whole run (cache, shards and info included)."""
+    root = paths[0].parent
+    manifest = SplitManifest(
+        sessions_root=str(root),
+        splits={
+            Split.TRAIN: [
+                ManifestSource(
+                    clip=p.stem,
+                    path=p.name,
+                    sha256=hashlib.sha256(p.read_bytes()).hexdigest(),
+                )
+                for p in paths
+            ]
+        },
+    )
+    manifest_path = tmp / f"manifest-{workers}.json"
+    manifest_path.write_text(manifest.model_dump_json())
+    t0 = time.perf_counter()
+    info = curate_dataset(manifest_path, tmp / f"dataset-{workers}", params, workers=workers)
+    wall = time.perf_counter() - t0
+    return info.splits[Split.TRAIN].rows / wall / workers
+
+
+def main() -> None:
+    """Parse arguments, prepare sessions, print floor and curation figures for 1 and 2 workers."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument(
+        "--sessions", type=Path, default=None, help="Keep sessions here (simulated if missing)."
+    )
+    parser.add_argument("--clips", type=int, default=2, help="Sessions to simulate (even).")
+    parser.add_argument("--seconds", type=float, default=10.0, help="Length of each, s.")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    args = parser.parse_args()
+    params = CurationParameters()  # the default: tissue crop, 224×224, interp
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        where = args.sessions if args.sessions is not None else tmp
+        where.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        paths = simulate(where, args.clips, args.seconds)
+        print(
+            f"{len(paths)} sessions of {args.seconds:.0f} s at 960x540 ready in "
+            f"{time.perf_counter() - t0:.1f} s"
+        )
+        for workers in args.workers:
+            # Floor before and after curation: the machine is shared, its load drifts.
+            before = floor_fps(paths, params, workers)
+            fps = curate_fps(paths, params, workers, tmp)
+            after = floor_fps(paths, params, workers)
+            floor = (before + after) / 2
+            print(
+                f"{workers} worker(s): curation {fps:6.1f} frames/s per worker, "
+                f"floor {floor:6.1f} frames/s per worker (decode+crop+resize+encode; "
+                f"{before:.1f} before, {after:.1f} after); ratio {fps / floor:.2f} "
+                "(done: >= 0.75)"
+            )
+
+
+if __name__ == "__main__":
+    main()
