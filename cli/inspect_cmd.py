@@ -89,4 +89,6 @@ def inspect(
 
 def register(app: typer.Typer) -> None:
     """Add ``inspect`` to ``app``."""
-    app.command(short_help="Show what a session file holds: topics, rates, gaps, metadata.")(inspect)
+    app.command(short_help="Show what a session file holds: topics, rates, gaps, metadata.")(
+        inspect
+    )
