@@ -13,6 +13,16 @@ The effort the motors deliver (joint space, N·m; N for insertion):
   coupling ``C`` (joint = C · actuator, so τ_joint = C⁻ᵀ·τ_actuator). T2 has its own coupling,
   its own friction (the cannula seal acts on a different shaft; its wrist cables differ) and
   its own roll spring, so the same tip force shows up as different joint efforts.
+- Load-dependent friction: the drives (capstans, cables, the insertion stage's bearings and
+  the shaft in its cannula) lose a fraction of the load they transmit, so each joint's Coulomb
+  friction grows with its external effort, ``c_L·|J_bᵀ·w_tip|·tanh(q̇/ε)`` (a transmission
+  efficiency of about 75-95 %). It is zero in free space, so a model identified there (the
+  physics baseline) cannot see it, while a network trained on contact data can learn it.
+- Position-dependent effort ripple on joints 1-3, ``A·sin(2π·q/λ + φ)``: the cables wrapping
+  on their capstans, the counterweight's and the sterile adapter's springs, and the insertion
+  stage's cable tension make the effort to hold the arm vary along its travel with periods far
+  shorter than the gravity terms'. It is a property of the arm (the same in every clip and for
+  both tools); a linear-in-parameters gravity and friction model has no term for it.
 - ``w_tip``: the wrench the tool applies to the tissue, in the tool-tip (body) frame.
 
 The controller: ``setpoint_js`` leads the measured position by a few ms (the servo lag) and
@@ -45,6 +55,19 @@ from schemas.conditions import Tool
 F64 = npt.NDArray[np.float64]
 
 GRAVITY_MPS2 = 9.81
+#: Load-dependent Coulomb friction c_L per joint (outer yaw, pitch, insertion, roll, wrist
+#: pitch, wrist yaw): the insertion stage and the cable-driven wrist lose most. T2's shaft sits
+#: tighter in the cannula and its wrist cables run over smaller pulleys.
+LOAD_FRICTION = {
+    Tool.T1: (0.04, 0.04, 0.18, 0.08, 0.10, 0.10),
+    Tool.T2: (0.04, 0.04, 0.24, 0.10, 0.14, 0.14),
+}
+#: The arm's effort ripple (A, λ, φ) on outer yaw (N·m, rad), outer pitch (N·m, rad) and
+#: insertion (N, m): about 0.1 N at the tip over a few centimetres of travel.
+EFFORT_RIPPLE = ((0.012, 0.25, 0.7), (0.015, 0.2, 2.1), (0.12, 0.025, 4.0))
+#: σ of the per-session joint calibration error (``ArmDynamics.encoder_offset``): outer yaw and
+#: pitch 2 mrad (0.3 mm at the tip), insertion 1.5 mm, roll and wrist 10 mrad; drawn within 2σ.
+ENCODER_OFFSET_SIGMA = (0.002, 0.002, 0.0015, 0.01, 0.01, 0.01)
 
 
 @dataclass(frozen=True)
@@ -106,6 +129,18 @@ class ArmDynamics:
     velocity_noise: tuple[float, ...]
     jaw_grip_stiffness_nm_per_rad: float
     """Jaw effort per radian of squeeze (setpoint below the jaw's angle on the tissue)."""
+    ripple: tuple[tuple[float, float, float], ...] = ((0.0, 1.0, 0.0),) * 3
+    """(A, λ, φ) per joint 1-3 of the effort ripple ``A·sin(2π·q/λ + φ)`` (N·m or N; rad or m)."""
+    load_friction: tuple[float, ...] = (0.0,) * 6
+    """c_L per joint 1-6: Coulomb friction per unit of external joint effort (dimensionless)."""
+    encoder_offset: tuple[float, ...] = (0.0,) * 6
+    """Calibration error of the reported joint positions, joints 1-6 (rad; m for insertion).
+
+    The dVRK homes its joints on every power-up from potentiometers, so the positions it reports
+    (and the pose, Jacobian and gravity model it computes from them) are off the true ones by a
+    small constant per session: its tip position is accurate to a few millimetres only. Without
+    it the reported insertion would give the indentation to micrometres, and a network could
+    read the force off the position with the stiffness of the training material alone."""
 
     def as_parameters(self) -> dict[str, float | str]:
         """For ``SimulationTruth.parameters``."""
@@ -116,6 +151,14 @@ class ArmDynamics:
             "arm_roll_spring_nm_per_rad": self.roll_spring_nm_per_rad,
             "arm_servo_lag_s": self.servo_lag_s,
         }
+        for i, (amplitude, period, phase) in enumerate(self.ripple):
+            out[f"arm_ripple_q{i + 1}_amplitude"] = amplitude
+            out[f"arm_ripple_q{i + 1}_period"] = period
+            out[f"arm_ripple_q{i + 1}_phase_rad"] = phase
+        for i, value in enumerate(self.load_friction):
+            out[f"arm_load_friction_q{i + 1}"] = value
+        for i, value in enumerate(self.encoder_offset):
+            out[f"arm_encoder_offset_q{i + 1}"] = value
         for i, name in enumerate(("yaw", "pitch", "insertion")):
             out[f"arm_friction_coulomb_{name}"] = self.outer_friction.coulomb[i]
             out[f"arm_friction_viscous_{name}"] = self.outer_friction.viscous[i]
@@ -180,6 +223,14 @@ def draw_dynamics(rng: np.random.Generator, tool: Tool) -> ArmDynamics:
         position_noise=(2e-5, 2e-5, 2e-6, 5e-5, 5e-5, 5e-5, 5e-5),
         velocity_noise=(2e-3, 2e-3, 2e-4, 5e-3, 5e-3, 5e-3, 5e-3),
         jaw_grip_stiffness_nm_per_rad=0.5,
+        ripple=EFFORT_RIPPLE,
+        load_friction=tuple(
+            float(v) for v in np.asarray(LOAD_FRICTION[tool]) * rng.uniform(0.9, 1.1, size=6)
+        ),
+        encoder_offset=tuple(
+            float(v)
+            for v in np.clip(rng.normal(0.0, 1.0, 6), -2.0, 2.0) * np.asarray(ENCODER_OFFSET_SIGMA)
+        ),
     )
 
 
@@ -256,7 +307,14 @@ def joint_efforts(
     tool_f = tool_friction_joint_effort(kin, dyn, tool_vel)
     tau[:, 3:6] += tool_f[:, :3]
     tau[:, 3] += dyn.roll_spring_nm_per_rad * q[:, 3]
-    tau += np.einsum("nji,nj->ni", jac, wrench_body)
+    for j, (amplitude, period, phase) in enumerate(dyn.ripple):
+        tau[:, j] += amplitude * np.sin(2.0 * np.pi * q[:, j] / period + phase)
+    external = np.einsum("nji,nj->ni", jac, wrench_body)
+    tau += external
+    eps = np.concatenate(
+        [dyn.outer_friction.smoothing_velocity, dyn.tool_friction.smoothing_velocity[:3]]
+    )
+    tau += np.asarray(dyn.load_friction) * np.abs(external) * np.tanh(qd / eps)
     squeeze = np.maximum(jaw - jaw_setpoint, 0.0)
     jaw_tau = inertia[6] * jdd + tool_f[:, 3] - dyn.jaw_grip_stiffness_nm_per_rad * squeeze
     g_model = gravity_effort(

@@ -291,7 +291,9 @@ def _psm_stream(
     pos_noise = np.asarray(arm.position_noise)
     vel_noise = np.asarray(arm.velocity_noise)
     eff_noise = np.asarray(arm.effort_noise)
-    q_m = _interp(grid, q, t) + rng.normal(0.0, 1.0, (n, 6)) * pos_noise[:6]
+    # The arm reports positions through its (mis)calibrated encoders: a constant offset.
+    offset = np.asarray(arm.encoder_offset)
+    q_m = _interp(grid, q, t) + offset + rng.normal(0.0, 1.0, (n, 6)) * pos_noise[:6]
     qd_m = _interp(grid, efforts.velocity, t) + rng.normal(0.0, 1.0, (n, 6)) * vel_noise[:6]
     delivered = _interp(grid, efforts.delivered, t)
     tau_m = delivered + rng.normal(0.0, 1.0, (n, 6)) * eff_noise[:6]
@@ -316,7 +318,7 @@ def _psm_stream(
         measured_position=q_m,
         measured_velocity=qd_m,
         measured_effort=tau_m,
-        setpoint_position=_interp(grid, q_sp, t),
+        setpoint_position=_interp(grid, q_sp, t) + offset,
         setpoint_velocity=_interp(grid, qd_sp, t),
         setpoint_effort=tau_sp,
         jaw_measured_position=jaw_m,

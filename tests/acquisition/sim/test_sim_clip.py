@@ -201,3 +201,17 @@ def test_every_corner_of_the_rig_is_reachable(name: str) -> None:
     shift, drop = {"L3": (0.04, 0.0), "R3": (-0.04, 0.0), "Z3": (0.0, 0.01905)}[name[:2]]
     assert c.geometry.robot_base_offset_m == pytest.approx([shift, 0.0, 0.0])
     assert c.geometry.stage_drop_m == pytest.approx(drop)
+
+
+def test_reported_joint_positions_carry_the_sessions_calibration_offset(
+    clip: SimulatedClip,
+) -> None:
+    """The dVRK's encoders are homed per session: a constant offset, a few mm at most."""
+    offsets = np.array([clip.truth.parameters[f"arm_encoder_offset_q{j}"] for j in range(1, 7)])
+    assert 0.0 < abs(offsets[2]) <= 0.003  # insertion, m (2σ of 1.5 mm)
+    again = _clip("C_M1_T1_01", 5)
+    other = np.array([again.truth.parameters[f"arm_encoder_offset_q{j}"] for j in range(1, 7)])
+    assert not np.allclose(offsets, other)  # it differs from session to session
+    # The first and last samples sit at the same rest pose: the offset is constant in a clip.
+    q = clip.psm.measured_position
+    np.testing.assert_allclose(q[0, :3], q[-1, :3], atol=2e-4)

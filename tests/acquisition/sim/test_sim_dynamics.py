@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -41,7 +43,8 @@ def _trajectory(n: int = 400) -> tuple[np.ndarray, np.ndarray]:
 
 def test_contact_wrench_adds_exactly_jacobian_transpose_times_force() -> None:
     kin = tool_kinematics(Tool.T1)
-    arm = draw_dynamics(np.random.default_rng(0), Tool.T1)
+    # Without the drives' load-dependent friction, the load adds Jᵀ·w and nothing else.
+    arm = replace(draw_dynamics(np.random.default_rng(0), Tool.T1), load_friction=(0.0,) * 6)
     q, jaw = _trajectory()
     wrench = np.zeros((q.shape[0], 6))
     wrench[:, :3] = [0.5, -1.0, 6.0]
@@ -56,6 +59,51 @@ def test_contact_wrench_adds_exactly_jacobian_transpose_times_force() -> None:
     np.testing.assert_allclose(
         wrench_estimate(jac, residual, free.gravity_model), wrench, atol=1e-9
     )
+
+
+def test_load_dependent_friction_opposes_motion_in_proportion_to_the_load() -> None:
+    kin = tool_kinematics(Tool.T1)
+    arm = draw_dynamics(np.random.default_rng(0), Tool.T1)
+    assert 0.05 < arm.load_friction[2] < 0.2  # T1 insertion: 80-95 % efficiency
+    q, jaw = _trajectory()
+    wrench = np.zeros((q.shape[0], 6))
+    wrench[:, :3] = [0.5, -1.0, 6.0]
+    frictionless = replace(arm, load_friction=(0.0,) * 6)
+    extra = (
+        joint_efforts(kin, arm, q, jaw, jaw, wrench, RATE_HZ).delivered
+        - joint_efforts(kin, frictionless, q, jaw, jaw, wrench, RATE_HZ).delivered
+    )
+    external = np.einsum("nji,nj->ni", body_jacobian(kin, q), wrench)
+    velocity = np.gradient(q, axis=0) * RATE_HZ
+    moving = np.abs(velocity[:, 2]) > 0.01
+    # On the moving insertion joint it resists the motion, sized c_L·|τ_ext|.
+    assert np.all(np.sign(extra[moving, 2]) == np.sign(velocity[moving, 2]))
+    np.testing.assert_allclose(
+        np.abs(extra[moving, 2]), arm.load_friction[2] * np.abs(external[moving, 2]), rtol=1e-3
+    )
+    # And it vanishes in free space.
+    free = joint_efforts(kin, arm, q, jaw, jaw, np.zeros_like(wrench), RATE_HZ).delivered
+    free0 = joint_efforts(kin, frictionless, q, jaw, jaw, np.zeros_like(wrench), RATE_HZ).delivered
+    np.testing.assert_allclose(free, free0, atol=1e-12)
+
+
+def test_effort_ripple_is_a_fixed_property_of_the_arm() -> None:
+    kin = tool_kinematics(Tool.T1)
+    arms = [draw_dynamics(np.random.default_rng(seed), tool) for seed, tool in
+            ((0, Tool.T1), (1, Tool.T1), (0, Tool.T2))]  # fmt: skip
+    assert arms[0].ripple == arms[1].ripple == arms[2].ripple
+    q, jaw = _trajectory()
+    zero = np.zeros((q.shape[0], 6))
+    smooth = replace(arms[0], ripple=((0.0, 1.0, 0.0),) * 3)
+    diff = (
+        joint_efforts(kin, arms[0], q, jaw, jaw, zero, RATE_HZ).delivered
+        - joint_efforts(kin, smooth, q, jaw, jaw, zero, RATE_HZ).delivered
+    )
+    amplitude, period, phase = arms[0].ripple[2]
+    np.testing.assert_allclose(
+        diff[:, 2], amplitude * np.sin(2 * np.pi * q[:, 2] / period + phase), atol=1e-12
+    )
+    np.testing.assert_allclose(diff[:, 3:], 0.0, atol=1e-12)
 
 
 def test_gravity_effort_is_the_gradient_of_the_potential() -> None:
