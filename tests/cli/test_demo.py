@@ -1,0 +1,44 @@
+"""`acq demo --quick` end to end: every real step as a subprocess, then a rerun reusing all."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cli import demo
+from cli.app import app
+
+WIDE = {"COLUMNS": "200"}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_quick_demo_end_to_end_then_reused(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    result = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out)], env=WIDE)
+    assert result.exit_code == 0, result.output
+    report = out / "report.md"
+    assert result.output.rstrip().splitlines()[-1] == f"report: {report}"
+    text = report.read_text(encoding="utf-8")
+    assert "SIMULATED" in text
+    for label in ("| S |", "| V |", "| V+S |", "| RNN |", "| physics |", "| dVRK estimate |"):
+        assert label in text, label
+    assert "](score/" in text and ".png)" in text
+    assert "V+S / RNN:" in text
+    scores = json.loads((out / "score" / "scores.json").read_text(encoding="utf-8"))
+    assert len(scores["models"]) == 6
+    assert len(list((out / "sessions").glob("*.mcap"))) == 42
+    assert (out / "sessions-live" / f"{demo.LIVE_CLIP}.mcap").stat().st_size > 0
+    for name in ("record", "simulate", "curate", "train-rnn", "score", "looprate"):
+        marker = json.loads((out / ".done" / name).read_text(encoding="utf-8"))
+        log = (out / "logs" / f"{name}.log").read_text(encoding="utf-8")
+        assert log.splitlines()[0] == f"$ {marker['command']}"
+        assert f"acq {name.split('-')[0]}" in marker["command"] or name == "looprate"
+
+    again = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out)], env=WIDE)
+    assert again.exit_code == 0, again.output
+    assert "11 step(s) reused" in again.output
+    assert "| score | reused |" in report.read_text(encoding="utf-8")
