@@ -141,8 +141,8 @@ class DemoParams:
 # through every model: so the image networks get 10-450 steps in 1-4 epochs, and the RNN a
 # short sequence; S is cheap (an epoch in about 1 s) and gets hundreds of steps. Measured (sum
 # of the steps' wall times): the default with 8 s clips and 150 image-network steps took
-# 6.3 min at load 1-5 and its vision networks were undertrained, so the default now uses 12 s
-# clips and 450 steps (see the closing note for its time); quick 1.3-2.3 min at load 2-5.
+# 6.3 min at load 1-5 and 12 s clips with 450 steps 7.5 min at load 1, both with undertrained
+# vision networks, so the default now uses 14 s clips and 900 steps; quick 1.3-2.3 min.
 # Before the torch steps were pinned to one thread (below) the default took 10.7-13.3 min and
 # quick 5.7 min at load 7-9.
 # torch_threads=1: on this machine two torch threads made small-batch work several times slower
@@ -172,22 +172,22 @@ MODES: dict[Mode, DemoParams] = {
         loader_workers=0,
         torch_threads=1,
     ),
-    # <= 15 min: 42 clips of 12 s at 320x180, 64 px images, ResNet-18 at 1/2 width.
+    # <= 15 min: 42 clips of 14 s at 320x180, 64 px images, ResNet-18 at 1/2 width.
     "default": DemoParams(
         mode="default",
         budget_s=900.0,
         record_s=5.0,
         record_size="320x180",
-        clip_s=12.0,
+        clip_s=14.0,
         sim_size="320x180",
         curate_px=64,
         image_px=64,
         backbone="resnet18",
         backbone_width=32,
         seq_len=3,
-        s=TrainBudget(max_steps=1500, epochs=60, batch_size=128),
-        v=TrainBudget(max_steps=450, epochs=4, batch_size=32),
-        vs=TrainBudget(max_steps=450, epochs=4, batch_size=32),
+        s=TrainBudget(max_steps=2500, epochs=80, batch_size=128),
+        v=TrainBudget(max_steps=900, epochs=6, batch_size=32),
+        vs=TrainBudget(max_steps=900, epochs=6, batch_size=32),
         rnn=TrainBudget(max_steps=40, epochs=1, batch_size=4),
         loop_iterations=200,
         loader_workers=0,
