@@ -521,21 +521,15 @@ class SequenceDataset(Dataset[Sample]):
         }
 
 
-class RowGroupSampler(Sampler[int]):
-    """A shuffle that stays local: row groups in random order, rows shuffled within windows of
-    ``window`` consecutive row groups. With ``shuffle=False`` rows come in split order."""
+class _EpochSampler(Sampler[int]):
+    """What both samplers share: ``n`` rows, a per-epoch seeded shuffle, split order when
+    ``shuffle`` is off. Subclasses give the shuffled order in ``_shuffled``."""
 
-    def __init__(self, rows: SplitRows, *, shuffle: bool, seed: int, window: int = 2) -> None:
+    def __init__(self, n: int, *, shuffle: bool, seed: int) -> None:
+        self.n = n
         self.shuffle = shuffle
         self.seed = seed
-        self.window = max(1, window)
         self.epoch = 0
-        key = rows.shard * (int(rows.row_group.max(initial=0)) + 1) + rows.row_group
-        _, inverse = np.unique(key, return_inverse=True)
-        self.groups = [
-            np.flatnonzero(inverse == g) for g in range(int(inverse.max(initial=-1)) + 1)
-        ]
-        self.n = len(rows)
 
     def set_epoch(self, epoch: int) -> None:
         """Change the shuffle (call once per epoch)."""
@@ -546,38 +540,42 @@ class RowGroupSampler(Sampler[int]):
 
     def __iter__(self) -> Iterator[int]:
         if not self.shuffle:
-            yield from range(self.n)
-            return
-        rng = np.random.default_rng((self.seed, self.epoch))
+            return iter(range(self.n))
+        return self._shuffled(np.random.default_rng((self.seed, self.epoch)))
+
+    def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
+        raise NotImplementedError
+
+
+class RowGroupSampler(_EpochSampler):
+    """A shuffle that stays local: row groups in random order, rows shuffled within windows of
+    ``window`` consecutive row groups. With ``shuffle=False`` rows come in split order."""
+
+    def __init__(self, rows: SplitRows, *, shuffle: bool, seed: int, window: int = 2) -> None:
+        super().__init__(len(rows), shuffle=shuffle, seed=seed)
+        self.window = max(1, window)
+        key = rows.shard * (int(rows.row_group.max(initial=0)) + 1) + rows.row_group
+        _, inverse = np.unique(key, return_inverse=True)
+        self.groups = [
+            np.flatnonzero(inverse == g) for g in range(int(inverse.max(initial=-1)) + 1)
+        ]
+
+    def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
         order = rng.permutation(len(self.groups))
         for start in range(0, len(order), self.window):
             block = np.concatenate([self.groups[g] for g in order[start : start + self.window]])
             yield from (int(i) for i in rng.permutation(block))
 
 
-class ClipSampler(Sampler[int]):
+class ClipSampler(_EpochSampler):
     """Clips in random order, each clip's rows shuffled (keeps :class:`SequenceDataset`'s clip
     cache warm). With ``shuffle=False`` rows come in split order."""
 
     def __init__(self, by_clip: dict[str, NDArray[np.int64]], *, shuffle: bool, seed: int) -> None:
+        super().__init__(sum(len(v) for v in by_clip.values()), shuffle=shuffle, seed=seed)
         self.by_clip = by_clip
-        self.shuffle = shuffle
-        self.seed = seed
-        self.epoch = 0
-        self.n = sum(len(v) for v in by_clip.values())
 
-    def set_epoch(self, epoch: int) -> None:
-        """Change the shuffle (call once per epoch)."""
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.n
-
-    def __iter__(self) -> Iterator[int]:
-        if not self.shuffle:
-            yield from range(self.n)
-            return
-        rng = np.random.default_rng((self.seed, self.epoch))
+    def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
         names = sorted(self.by_clip)
         for ci in rng.permutation(len(names)):
             yield from (int(i) for i in rng.permutation(self.by_clip[names[ci]]))
