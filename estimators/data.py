@@ -10,7 +10,7 @@ once into memory with ``dataset.shards.iter_split_batches``; images are read one
 group at a time and decoded per sample, with a small per-process cache, so DataLoader workers
 each open their own files lazily (after a fork or spawn nothing is shared).
 :class:`RowGroupSampler` shuffles in a row-group-friendly order so random access rarely
-re-reads a row group.
+re-reads a row group, while each batch still mixes many clips (``SHUFFLE_ROW_GROUPS``).
 
 Normalisation uses the training statistics of ``info.json`` (a run keeps its own copy so it
 scores other datasets with the statistics it was trained on). A standard deviation below
@@ -52,6 +52,13 @@ MIN_STD = 1e-8
 #: The RNN's sequence length (steps) and the space-time image's frame offsets (t-20, t-10, t).
 SEQ_LEN = 60
 SPACE_TIME_OFFSETS: tuple[int, int, int] = (20, 10, 0)
+
+#: Row groups (256 consecutive frames of one clip each) a training shuffle mixes at a time, and
+#: the image cache that keeps them: a batch then draws from up to this many clips. At the
+#: curated 224 px, about 25 MB of PNG per row group.
+SHUFFLE_ROW_GROUPS = 16
+#: Clips the RNN's shuffle mixes at a time, and the decoded grey clips its cache keeps.
+SHUFFLE_CLIPS = 4
 
 _META_COLUMNS = ["clip", "condition", "frame_index", "state", "force"]
 
@@ -354,7 +361,7 @@ class FrameDataset(Dataset[Sample]):
         ablate: Ablation | None = None,
         normalisation: Normalisation | None = None,
         load_images: bool = True,
-        cache_row_groups: int = 2,
+        cache_row_groups: int = SHUFFLE_ROW_GROUPS,
     ) -> None:
         self.root = Path(root)
         self.split = Split(split)
@@ -428,7 +435,7 @@ class SequenceDataset(Dataset[Sample]):
     Positions before the clip's first row are clamped to it (the sequence and the offsets
     repeat the first frame), so a sample never reads another clip and every row has one.
     Decoded grey clips are cached per process (``cache_clips``); :class:`ClipSampler` visits
-    clips one at a time to keep that cache warm.
+    clips a few at a time to keep that cache warm.
     """
 
     def __init__(
@@ -441,7 +448,7 @@ class SequenceDataset(Dataset[Sample]):
         normalisation: Normalisation | None = None,
         seq_len: int = SEQ_LEN,
         offsets: Sequence[int] = SPACE_TIME_OFFSETS,
-        cache_clips: int = 2,
+        cache_clips: int = SHUFFLE_CLIPS,
     ) -> None:
         if seq_len < 1 or len(offsets) != 3 or any(o < 0 for o in offsets):
             raise DataError(
@@ -548,17 +555,25 @@ class _EpochSampler(Sampler[int]):
 
 
 class RowGroupSampler(_EpochSampler):
-    """A shuffle that stays local: row groups in random order, rows shuffled within windows of
-    ``window`` consecutive row groups. With ``shuffle=False`` rows come in split order."""
+    """A shuffle that stays local enough for the image cache: row groups in random order, rows
+    shuffled within windows of ``window`` row groups. ``window=None`` shuffles the whole split
+    (for S, which reads no images). With ``shuffle=False`` rows come in split order.
 
-    def __init__(self, rows: SplitRows, *, shuffle: bool, seed: int, window: int = 2) -> None:
+    A row group holds consecutive frames of one clip, so the window also sets how many clips a
+    batch mixes. It has to be wide: with one or two clips per batch, BatchNorm trains on each
+    clip's own statistics and evaluates on the split's, and the networks generalise badly.
+    """
+
+    def __init__(
+        self, rows: SplitRows, *, shuffle: bool, seed: int, window: int | None = SHUFFLE_ROW_GROUPS
+    ) -> None:
         super().__init__(len(rows), shuffle=shuffle, seed=seed)
-        self.window = max(1, window)
         key = rows.shard * (int(rows.row_group.max(initial=0)) + 1) + rows.row_group
         _, inverse = np.unique(key, return_inverse=True)
         self.groups = [
             np.flatnonzero(inverse == g) for g in range(int(inverse.max(initial=-1)) + 1)
         ]
+        self.window = len(self.groups) if window is None else max(1, window)
 
     def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
         order = rng.permutation(len(self.groups))
@@ -568,14 +583,27 @@ class RowGroupSampler(_EpochSampler):
 
 
 class ClipSampler(_EpochSampler):
-    """Clips in random order, each clip's rows shuffled (keeps :class:`SequenceDataset`'s clip
-    cache warm). With ``shuffle=False`` rows come in split order."""
+    """Clips in random order, ``window`` clips at a time, their rows shuffled together (keeps
+    :class:`SequenceDataset`'s clip cache, which should hold ``window`` clips, warm while each
+    batch mixes several clips). With ``shuffle=False`` rows come in split order."""
 
-    def __init__(self, by_clip: dict[str, NDArray[np.int64]], *, shuffle: bool, seed: int) -> None:
+    def __init__(
+        self,
+        by_clip: dict[str, NDArray[np.int64]],
+        *,
+        shuffle: bool,
+        seed: int,
+        window: int = SHUFFLE_CLIPS,
+    ) -> None:
         super().__init__(sum(len(v) for v in by_clip.values()), shuffle=shuffle, seed=seed)
         self.by_clip = by_clip
+        self.window = max(1, window)
 
     def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
         names = sorted(self.by_clip)
-        for ci in rng.permutation(len(names)):
-            yield from (int(i) for i in rng.permutation(self.by_clip[names[ci]]))
+        order = rng.permutation(len(names))
+        for start in range(0, len(order), self.window):
+            block = np.concatenate(
+                [self.by_clip[names[c]] for c in order[start : start + self.window]]
+            )
+            yield from (int(i) for i in rng.permutation(block))

@@ -46,6 +46,7 @@ from torch.utils.data import DataLoader, Sampler
 
 from estimators.backbone import load_pretrained
 from estimators.data import (
+    SHUFFLE_ROW_GROUPS,
     ClipSampler,
     FrameDataset,
     Normalisation,
@@ -132,7 +133,9 @@ def _autocast_dtype(dev: torch.device) -> torch.dtype:
 def _sampler(ds: FrameDataset | SequenceDataset, shuffle: bool, seed: int) -> Sampler[int]:
     if isinstance(ds, SequenceDataset):
         return ClipSampler(ds.by_clip, shuffle=shuffle, seed=seed)
-    return RowGroupSampler(ds.rows, shuffle=shuffle, seed=seed)
+    # S reads no images, so nothing keeps its shuffle local.
+    window = None if not ds.load_images else SHUFFLE_ROW_GROUPS
+    return RowGroupSampler(ds.rows, shuffle=shuffle, seed=seed, window=window)
 
 
 def _loader(

@@ -17,9 +17,11 @@ from torch.utils.data import DataLoader
 from estimators.data import (
     IMAGENET_MEAN,
     IMAGENET_STD,
+    ClipSampler,
     FrameDataset,
     Normalisation,
     RowGroupSampler,
+    SequenceDataset,
 )
 from estimators.errors import DataError
 from schemas.features import ABLATION_INDICES, N_STATE, STATE_FEATURES, Ablation
@@ -106,6 +108,44 @@ def test_row_group_sampler_is_a_permutation_that_changes_per_epoch(tiny_dataset:
     assert sorted(first) == sorted(second) == list(range(len(rows)))
     assert first != second
     assert list(RowGroupSampler(rows, shuffle=False, seed=0)) == list(range(len(rows)))
+
+
+def _groups_of(sampler: RowGroupSampler) -> dict[int, int]:
+    return {int(r): g for g, rows in enumerate(sampler.groups) for r in rows}
+
+
+def test_row_group_sampler_mixes_its_window_of_row_groups(tiny_dataset: Path) -> None:
+    rows = FrameDataset(tiny_dataset, "train", load_images=False).rows
+    narrow = RowGroupSampler(rows, shuffle=True, seed=0, window=1)
+    group = _groups_of(narrow)
+    assert len(narrow.groups) >= 4
+    # window 1: each row group's rows come out together, so a group never reappears later
+    order = [group[i] for i in narrow]
+    runs = [g for k, g in enumerate(order) if k == 0 or order[k - 1] != g]
+    assert len(runs) == len(narrow.groups)
+    # window 2: the first 2 groups' rows are interleaved, not one after the other
+    pair = RowGroupSampler(rows, shuffle=True, seed=0, window=2)
+    head = [group[i] for i in list(pair)[: sum(len(g) for g in pair.groups[:2])]]
+    assert len(set(head[: len(head) // 2])) == 2
+
+
+def test_whole_split_shuffle_reaches_every_row_group_early(tiny_dataset: Path) -> None:
+    rows = FrameDataset(tiny_dataset, "train", load_images=False).rows
+    sampler = RowGroupSampler(rows, shuffle=True, seed=1, window=None)
+    group = _groups_of(sampler)
+    first = list(sampler)[: len(rows) // 3]
+    assert {group[i] for i in first} == set(range(len(sampler.groups)))
+    assert sorted(sampler) == list(range(len(rows)))
+
+
+def test_clip_sampler_mixes_clips_within_its_window(tiny_dataset: Path) -> None:
+    by_clip = SequenceDataset(tiny_dataset, "train", image_size=16, seq_len=4).by_clip
+    clip_of = {int(r): c for c, rows in by_clip.items() for r in rows}
+    one = [clip_of[i] for i in ClipSampler(by_clip, shuffle=True, seed=0, window=1)]
+    assert sum(1 for k in range(1, len(one)) if one[k] != one[k - 1]) == len(by_clip) - 1
+    mixed = list(ClipSampler(by_clip, shuffle=True, seed=0, window=len(by_clip)))
+    assert sorted(mixed) == sorted(clip_of)
+    assert {clip_of[i] for i in mixed[:16]} == set(by_clip)
 
 
 def test_normalisation_round_trips_through_plain_dicts(tiny_dataset: Path) -> None:

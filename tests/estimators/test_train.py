@@ -15,10 +15,11 @@ from estimators.runs import (
     RunPaths,
     TrainConfig,
     load_run,
+    make_dataset,
     predict,
     sha256_file,
 )
-from estimators.train import train
+from estimators.train import _loader, train
 
 
 def _config(root: Path, out: Path, kind: str, **over: object) -> TrainConfig:
@@ -124,3 +125,16 @@ def test_run_dir_is_refused_unless_resume_or_force(tiny_dataset: Path, tmp_path:
     with pytest.raises(RunDirError, match=r"thesis\.tex"):
         train(_config(tiny_dataset, other, "s", epochs=1), force=True, show_progress=False)
     assert (other / "thesis.tex").exists()
+
+
+@pytest.mark.parametrize("kind", ["s", "vs", "rnn"])
+def test_training_batches_mix_the_clips_of_the_split(
+    tiny_dataset: Path, tmp_path: Path, kind: str
+) -> None:
+    # Batches of one clip train BatchNorm on that clip's statistics alone.
+    cfg = _config(tiny_dataset, tmp_path / kind, kind, batch_size=32)
+    ds = make_dataset(cfg.model, tiny_dataset, "train", ablate=None, normalisation=None)
+    loader, _ = _loader(ds, cfg, True, torch.device("cpu"))
+    clips = {str(c) for c in next(iter(loader))["clip"]}
+    assert clips == set(ds.rows.clip)
+    assert len(clips) == 3
