@@ -13,6 +13,8 @@ hand tremor. Actions, as the study's operator did them:
   hold 0.2-0.6 s, open the jaw (the grasp ends), lift.
 - **rest**: rise a little and hold still 0.5-2 s.
 
+A clip opens with a palpation and a pull (when they fit), then draws actions at random.
+
 Tremor: three sinusoids per axis at 8-12 Hz, about 0.05-0.1 mm RMS per axis (0.1-0.3 mm peak),
 faded in and out over the first and last 0.3 s, so the clip starts and ends exactly at the same
 rest pose above the tissue (a fake can loop it). The wrist (roll, pitch, yaw) moves to new
@@ -38,6 +40,12 @@ REST_HEIGHT_M = 0.03
 #: cover the sheet's short ends and of its long edges. Drags may end up to 6 mm further out.
 TOUCH_HALF_EXTENT_M = (TISSUE_SIZE_M[0] / 2 - 0.0225, TISSUE_SIZE_M[1] / 2 - 0.011)
 _DRAG_MARGIN_M = 0.006
+#: Every clip opens with a palpation then a pull (where the clip is long enough), as the
+#: study's protocol had both in each session: a short clip of random actions alone often has
+#: no pull (a third of 14 s clips), and a split then holds too few lateral forces to learn
+#: them. After the opening, actions are drawn with these odds (palpate, pull, rest).
+OPENING_ACTIONS = ("palpate", "pull")
+ACTION_ODDS = (0.4, 0.4, 0.2)
 _TREMOR_FADE_S = 0.3
 _FINAL_REST_S = 0.4
 
@@ -118,15 +126,15 @@ def plan_operator(
         return _min_jerk_duration(float(np.linalg.norm(p - rest)), 0.02, 0.4) + _FINAL_REST_S
 
     t = float(rng.uniform(0.3, 0.6))
-    first = True
-    # A short clip still gets its first action if one fits: redraw it a few times before
-    # giving up (a later action that does not fit ends the sequence).
+    # A short clip still gets its opening actions if they fit: each is redrawn a few times
+    # before giving up (a later action that does not fit ends the sequence).
     retries = 30
     while True:
+        first = len(actions) < len(OPENING_ACTIONS)
         kind = (
-            "palpate"
+            OPENING_ACTIONS[len(actions)]
             if first
-            else str(rng.choice(["palpate", "pull", "rest"], p=[0.45, 0.35, 0.2]))
+            else str(rng.choice(["palpate", "pull", "rest"], p=list(ACTION_ODDS)))
         )
         target_xy = np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy)])
         hover = float(rng.uniform(0.004, 0.008))
@@ -220,7 +228,6 @@ def plan_operator(
             jaw_sp.move(t, t + t_up, np.array([jaw_rest]))
             t += t_up + t_rest
         actions.append((kind, start, t))
-        first = False
         # A short pause between actions, as a teleoperator's hand settles.
         t += float(rng.uniform(0.05, 0.3))
 
