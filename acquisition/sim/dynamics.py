@@ -25,6 +25,15 @@ The effort the motors deliver (joint space, N·m; N for insertion):
   both tools); a linear-in-parameters gravity and friction model has no term for it.
 - ``w_tip``: the wrench the tool applies to the tissue, in the tool-tip (body) frame.
 
+What the dVRK *reports* as effort is not ``τ`` but its motor currents times the nominal torque
+constants and drive ratios (``effort_scale``): each joint's real constant and its cable
+transmission's efficiency differ from the nominal by several per cent, a fixed property of the
+arm (joints 1-3) and of the tool's cables (joints 4-6), drifting by about 1 % from session to
+session as the motors warm. In free space the identified model simply absorbs the scale; in
+contact the external part ``J_bᵀ·w_tip`` is reported scaled, so a force mapped back through
+``pinv(J_bᵀ)`` is off in proportion to the force itself. Only contact data with a force sensor
+reveals it.
+
 The controller: ``setpoint_js`` leads the measured position by a few ms (the servo lag) and
 differs from it by the load over the servo stiffness, ``(τ − g_model)/K_p`` (so measured
 positions deflect under load). Desired efforts are the controller's command (the delivered
@@ -68,6 +77,14 @@ EFFORT_RIPPLE = ((0.012, 0.25, 0.7), (0.015, 0.2, 2.1), (0.12, 0.025, 4.0))
 #: σ of the per-session joint calibration error (``ArmDynamics.encoder_offset``): outer yaw and
 #: pitch 2 mrad (0.3 mm at the tip), insertion 1.5 mm, roll and wrist 10 mrad; drawn within 2σ.
 ENCODER_OFFSET_SIGMA = (0.002, 0.002, 0.0015, 0.01, 0.01, 0.01)
+#: Reported over delivered effort per joint (``ArmDynamics.effort_scale``): the arm's outer
+#: yaw, pitch and insertion (the same with either tool), then the tool's roll, wrist pitch and
+#: wrist yaw; varied by ``EFFORT_SCALE_DRIFT`` (σ, relative) per session.
+EFFORT_SCALE = {
+    Tool.T1: (0.92, 1.08, 1.12, 1.07, 0.91, 1.1),
+    Tool.T2: (0.92, 1.08, 1.12, 0.9, 1.12, 0.93),
+}
+EFFORT_SCALE_DRIFT = 0.01
 
 
 @dataclass(frozen=True)
@@ -142,6 +159,9 @@ class ArmDynamics:
     it the reported insertion would give the indentation to micrometres, and a network could
     read the force off the position with the stiffness of the training material alone."""
 
+    effort_scale: tuple[float, ...] = (1.0,) * 6
+    """Reported / delivered effort, joints 1-6 (current sensing and nominal torque constants)."""
+
     def as_parameters(self) -> dict[str, float | str]:
         """For ``SimulationTruth.parameters``."""
         out: dict[str, float | str] = {
@@ -159,6 +179,8 @@ class ArmDynamics:
             out[f"arm_load_friction_q{i + 1}"] = value
         for i, value in enumerate(self.encoder_offset):
             out[f"arm_encoder_offset_q{i + 1}"] = value
+        for i, value in enumerate(self.effort_scale):
+            out[f"arm_effort_scale_q{i + 1}"] = value
         for i, name in enumerate(("yaw", "pitch", "insertion")):
             out[f"arm_friction_coulomb_{name}"] = self.outer_friction.coulomb[i]
             out[f"arm_friction_viscous_{name}"] = self.outer_friction.viscous[i]
@@ -230,6 +252,11 @@ def draw_dynamics(rng: np.random.Generator, tool: Tool) -> ArmDynamics:
         encoder_offset=tuple(
             float(v)
             for v in np.clip(rng.normal(0.0, 1.0, 6), -2.0, 2.0) * np.asarray(ENCODER_OFFSET_SIGMA)
+        ),
+        effort_scale=tuple(
+            float(v)
+            for v in np.asarray(EFFORT_SCALE[tool])
+            * (1.0 + EFFORT_SCALE_DRIFT * np.clip(rng.normal(0.0, 1.0, 6), -2.0, 2.0))
         ),
     )
 

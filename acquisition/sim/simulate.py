@@ -295,7 +295,8 @@ def _psm_stream(
     offset = np.asarray(arm.encoder_offset)
     q_m = _interp(grid, q, t) + offset + rng.normal(0.0, 1.0, (n, 6)) * pos_noise[:6]
     qd_m = _interp(grid, efforts.velocity, t) + rng.normal(0.0, 1.0, (n, 6)) * vel_noise[:6]
-    delivered = _interp(grid, efforts.delivered, t)
+    # Efforts are reported through the current sensing's scale (ArmDynamics.effort_scale).
+    delivered = _interp(grid, efforts.delivered, t) * np.asarray(arm.effort_scale)
     tau_m = delivered + rng.normal(0.0, 1.0, (n, 6)) * eff_noise[:6]
     tau_sp = delivered + rng.normal(0.0, 1.0, (n, 6)) * eff_noise[:6] * 0.3
     jaw_delivered = np.interp(t, grid, efforts.jaw_delivered)

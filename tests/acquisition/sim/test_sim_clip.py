@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from acquisition.sim import SimulatedClip, SimulationError, simulate_clip
+from acquisition.sim import dynamics as dyn_mod
 from acquisition.sim.operator import REST_HEIGHT_M
-from schemas.conditions import ClipName
+from schemas.conditions import ClipName, Tool
 
 SECONDS = 8.0
 SIZE = (64, 36)
@@ -215,3 +216,26 @@ def test_reported_joint_positions_carry_the_sessions_calibration_offset(
     # The first and last samples sit at the same rest pose: the offset is constant in a clip.
     q = clip.psm.measured_position
     np.testing.assert_allclose(q[0, :3], q[-1, :3], atol=2e-4)
+
+
+def test_reported_efforts_carry_the_arms_current_sensing_scale(
+    clip: SimulatedClip, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Efforts are reported through nominal torque constants: scaled per joint, per arm."""
+    scale = np.array([clip.truth.parameters[f"arm_effort_scale_q{j}"] for j in range(1, 7)])
+    nominal = np.asarray(dyn_mod.EFFORT_SCALE[Tool.T1])
+    np.testing.assert_allclose(scale, nominal, rtol=2.5 * dyn_mod.EFFORT_SCALE_DRIFT)
+    assert np.abs(scale - 1.0).min() > 0.03
+    draw = dyn_mod.draw_dynamics
+
+    def unscaled(rng: np.random.Generator, tool: Tool) -> dyn_mod.ArmDynamics:
+        return dataclasses.replace(draw(rng, tool), effort_scale=(1.0,) * 6)
+
+    monkeypatch.setattr(dyn_mod, "draw_dynamics", unscaled)
+    exact = _clip("C_M1_T1_00", 5)
+    # Same draws otherwise: the difference is (scale - 1) times the delivered effort.
+    delivered = exact.psm.measured_effort
+    np.testing.assert_allclose(
+        clip.psm.measured_effort - delivered, (scale - 1.0) * delivered, atol=0.03
+    )
+    assert np.abs(clip.psm.measured_effort[:, 2] - delivered[:, 2]).max() > 0.1
