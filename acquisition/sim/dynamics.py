@@ -8,7 +8,8 @@ The effort the motors deliver (joint space, N·m; N for insertion):
 - ``g(q)``: gravity of the insertion carriage and tool, a point mass on the shaft behind the
   RCM (it moves with insertion), plus a residual imbalance of the counterweighted parallelogram
   on outer pitch and yaw.
-- Friction: joints 1-3 per joint, ``F_c·tanh(q̇/ε) + F_v·q̇ + F_o``; the cable-driven tool
+- Friction: joints 1-3 per joint, ``F_c·tanh(q̇/ε) + F_v·q̇ + F_o`` plus a Stribeck hump at low
+  speed (breakaway friction above the Coulomb level, see ``STRIBECK``); the cable-driven tool
   (roll, wrist pitch, wrist yaw, jaw) in *actuator* space, mapped to joints through the tool's
   coupling ``C`` (joint = C · actuator, so τ_joint = C⁻ᵀ·τ_actuator). T2 has its own coupling,
   its own friction (the cannula seal acts on a different shaft; its wrist cables differ) and
@@ -85,17 +86,31 @@ EFFORT_SCALE = {
     Tool.T2: (0.92, 1.08, 1.12, 0.9, 1.12, 0.93),
 }
 EFFORT_SCALE_DRIFT = 0.01
+#: Stribeck friction of joints 1-3 (``Friction.stribeck``): breakaway friction about 1.8 times
+#: the Coulomb level, fading above v_s (0.03 rad/s, 4 mm/s of insertion). Palpation presses and
+#: holds run at these speeds, free-space moves above them, so a model identified in free space
+#: with one Coulomb level misses it where the force is.
+STRIBECK = {Tool.T1: (0.035, 0.05, 0.36), Tool.T2: (0.035, 0.05, 0.6)}
+STRIBECK_VELOCITY = (0.03, 0.03, 0.004)
 
 
 @dataclass(frozen=True)
 class Friction:
-    """Coulomb, viscous and offset friction of a set of joints or actuators."""
+    """Coulomb, viscous, offset and Stribeck friction of a set of joints or actuators.
+
+    ``(F_c + F_s·exp(-(q̇/v_s)²))·tanh(q̇/ε) + F_v·q̇ + F_o``: the Stribeck term ``F_s`` is the
+    extra breakaway friction of a drive at low speed, gone by a few ``v_s``.
+    """
 
     coulomb: tuple[float, ...]
     viscous: tuple[float, ...]
     offset: tuple[float, ...]
     smoothing_velocity: tuple[float, ...]
     """ε of tanh(q̇/ε): rad/s, or m/s for insertion."""
+    stribeck: tuple[float, ...] = ()
+    """F_s per joint (empty: none), N·m or N."""
+    stribeck_velocity: tuple[float, ...] = ()
+    """v_s per joint, rad/s or m/s."""
 
     def effort(self, velocity: F64) -> F64:
         """Friction effort (n, k) for velocities (n, k)."""
@@ -103,11 +118,15 @@ class Friction:
         fv = np.asarray(self.viscous)
         fo = np.asarray(self.offset)
         eps = np.asarray(self.smoothing_velocity)
+        if self.stribeck:
+            vs = np.asarray(self.stribeck_velocity)
+            fc = fc + np.asarray(self.stribeck) * np.exp(-((velocity / vs) ** 2))
         out: F64 = fc * np.tanh(velocity / eps) + fv * velocity + fo
         return out
 
     def scaled(self, factors: F64) -> Friction:
-        """The same friction with each Coulomb, viscous and offset term multiplied by a factor."""
+        """The same friction with each Coulomb, viscous and offset term multiplied by a factor
+        (the Stribeck term scales with the Coulomb one)."""
         f = [float(x) for x in np.asarray(factors)]
         k = len(self.coulomb)
         return Friction(
@@ -115,6 +134,8 @@ class Friction:
             viscous=tuple(self.viscous[i] * f[k + i] for i in range(k)),
             offset=tuple(self.offset[i] * f[2 * k + i] for i in range(k)),
             smoothing_velocity=self.smoothing_velocity,
+            stribeck=tuple(self.stribeck[i] * f[i] for i in range(len(self.stribeck))),
+            stribeck_velocity=self.stribeck_velocity,
         )
 
 
@@ -198,6 +219,8 @@ _OUTER_FRICTION = {
         viscous=(0.05, 0.06, 2.0),
         offset=(0.01, -0.02, -0.4),
         smoothing_velocity=(0.01, 0.01, 0.002),
+        stribeck=STRIBECK[Tool.T1],
+        stribeck_velocity=STRIBECK_VELOCITY,
     ),
     # The Maryland shaft runs through the cannula seal with more drag and a different offset.
     Tool.T2: Friction(
@@ -205,6 +228,8 @@ _OUTER_FRICTION = {
         viscous=(0.05, 0.06, 3.5),
         offset=(0.01, -0.02, 0.3),
         smoothing_velocity=(0.01, 0.01, 0.002),
+        stribeck=STRIBECK[Tool.T2],
+        stribeck_velocity=STRIBECK_VELOCITY,
     ),
 }
 _TOOL_FRICTION = {

@@ -9,6 +9,7 @@ import pytest
 
 from acquisition.sim.dynamics import (
     GRAVITY_MPS2,
+    STRIBECK_VELOCITY,
     draw_dynamics,
     gravity_effort,
     joint_efforts,
@@ -148,3 +149,20 @@ def test_rig_layouts_keep_the_tissue_within_reach() -> None:
     assert lowered == pytest.approx(rig_layout(Configuration.C).tissue_centre_base_m[2] - 0.01905)
     left = rig_layout(Configuration.L3).tissue_centre_base_m[0]
     assert left == pytest.approx(rig_layout(Configuration.C).tissue_centre_base_m[0] - 0.04)
+
+
+@pytest.mark.parametrize("tool", [Tool.T1, Tool.T2])
+def test_outer_joints_break_away_above_their_coulomb_friction(tool: Tool) -> None:
+    """Stribeck: more friction at a creep than when moving; odd in velocity (offset aside)."""
+    fr = draw_dynamics(np.random.default_rng(3), tool).outer_friction
+    v_s = np.asarray(STRIBECK_VELOCITY)
+    creep, moving = np.stack([1.5 * np.asarray(fr.smoothing_velocity), 5.0 * v_s])
+    viscous = np.asarray(fr.viscous)
+    offset = np.asarray(fr.offset)
+    coulomb = np.asarray(fr.coulomb)
+    slow = fr.effort(creep[None, :])[0] - viscous * creep - offset
+    fast = fr.effort(moving[None, :])[0] - viscous * moving - offset
+    assert np.all(slow > 1.4 * coulomb * np.tanh(1.5))
+    np.testing.assert_allclose(fast, coulomb, rtol=1e-3)
+    back = fr.effort(-creep[None, :])[0] - offset
+    np.testing.assert_allclose(back, -(slow + viscous * creep))
