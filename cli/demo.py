@@ -142,7 +142,10 @@ class DemoParams:
 # short sequence; S is cheap (an epoch in about 1 s) and gets hundreds of steps. Measured (sum
 # of the steps' wall times): the default with 8 s clips and 150 image-network steps took
 # 6.3 min at load 1-5 and 12 s clips with 450 steps 7.5 min at load 1, both with undertrained
-# vision networks, so the default now uses 14 s clips and 900 steps; quick 1.3-2.3 min.
+# vision networks, so the default went to 14 s clips and 900 steps (11.5 min). Once training
+# batches mixed clips, S reached its best validation epoch within 1500 steps and the image
+# networks within 900, and more data helped more than more steps: the default now uses 20 s
+# clips and 1500 S steps. Quick: 1.3-2.3 min.
 # Before the torch steps were pinned to one thread (below) the default took 10.7-13.3 min and
 # quick 5.7 min at load 7-9.
 # torch_threads=1: on this machine two torch threads made small-batch work several times slower
@@ -151,13 +154,15 @@ class DemoParams:
 # CPU modes pin the torch steps to one thread; the command lines show it, so a rerun by hand
 # times the same.
 MODES: dict[Mode, DemoParams] = {
-    # <= 3 min: 42 clips of 4 s at 160x90, 48 px images, ResNet-18 at 1/4 width, a few steps.
+    # <= 3 min: 42 clips of 6 s at 160x90, 48 px images, ResNet-18 at 1/4 width, a few steps.
+    # 6 s is the shortest clip in which the simulated operator reliably fits a palpation (4 s
+    # clips held no contact at all).
     "quick": DemoParams(
         mode="quick",
         budget_s=180.0,
         record_s=2.0,
         record_size="160x90",
-        clip_s=4.0,
+        clip_s=6.0,
         sim_size="160x90",
         curate_px=48,
         image_px=48,
@@ -172,20 +177,20 @@ MODES: dict[Mode, DemoParams] = {
         loader_workers=0,
         torch_threads=1,
     ),
-    # <= 15 min: 42 clips of 14 s at 320x180, 64 px images, ResNet-18 at 1/2 width.
+    # <= 15 min: 42 clips of 20 s at 320x180, 64 px images, ResNet-18 at 1/2 width.
     "default": DemoParams(
         mode="default",
         budget_s=900.0,
         record_s=5.0,
         record_size="320x180",
-        clip_s=14.0,
+        clip_s=20.0,
         sim_size="320x180",
         curate_px=64,
         image_px=64,
         backbone="resnet18",
         backbone_width=32,
         seq_len=3,
-        s=TrainBudget(max_steps=2500, epochs=80, batch_size=128),
+        s=TrainBudget(max_steps=1500, epochs=80, batch_size=128),
         v=TrainBudget(max_steps=900, epochs=6, batch_size=32),
         vs=TrainBudget(max_steps=900, epochs=6, batch_size=32),
         rnn=TrainBudget(max_steps=40, epochs=1, batch_size=4),

@@ -68,7 +68,7 @@ def test_plan_is_the_documented_chain() -> None:
         "train-s", "train-v", "train-vs", "train-rnn", "score", "looprate",
     ]  # fmt: skip
     by_name = {s.name: s for s in steps}
-    assert by_name["simulate"].command.startswith("acq simulate --preset paper --clip-seconds 14 ")
+    assert by_name["simulate"].command.startswith("acq simulate --preset paper --clip-seconds 20 ")
     assert "--workers 2" in by_name["curate"].command
     assert by_name["score"].command == (
         "OMP_NUM_THREADS=1 acq score --dataset dataset runs/s runs/v runs/vs runs/rnn --physics"
