@@ -20,12 +20,12 @@ import socket
 import threading
 import time
 from collections.abc import Sequence
-from types import TracebackType
 from typing import Any, Self
 
 import numpy as np
 
 from acquisition.drivers.dvrk import quaternion_to_rotation
+from acquisition.fakes.base import DeviceFake
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
 from acquisition.sim.clip import PsmStream, SimulatedClip
 from schemas.topics import JAW_JOINT_NAMES, PSM_JOINT_NAMES
@@ -134,7 +134,7 @@ def streamer_datagrams(
     ]
 
 
-class DvrkFake:
+class DvrkFake(DeviceFake):
     """Streams a clip's PSM state to ``host:port`` in real time, like the dVRK's streamer.
 
     ``start_monotonic_s`` (``time.monotonic()`` seconds) is the instant of the clip's first
@@ -183,16 +183,17 @@ class DvrkFake:
         """Where the datagrams go."""
         return f"udp://{self.host}:{self.port}"
 
-    def start(self) -> None:
-        """Start streaming on a background thread."""
+    def start(self) -> Self:
+        """Start streaming on a background thread; returns ``self``."""
         if self._thread is not None:
-            return
+            return self
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if self._start_s is None:
             self._start_s = time.monotonic()
         self._thread = threading.Thread(target=self._run, name=f"dvrk-fake:{self.port}")
         self._thread.daemon = True
         self._thread.start()
+        return self
 
     def stop(self) -> None:
         """Stop streaming and close the socket; idempotent."""
@@ -203,18 +204,6 @@ class DvrkFake:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def _send(self, data: bytes) -> None:
         if self._sock is None:

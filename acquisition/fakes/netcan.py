@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
-from types import TracebackType
 from typing import Self
 
 import can
@@ -31,12 +29,11 @@ from acquisition.drivers.netcan import (
     can_id,
 )
 from acquisition.errors import AcquisitionError
+from acquisition.fakes.base import DeviceFake, WrenchSource
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
 from schemas.rig import NetCANSettings
 
 F64 = npt.NDArray[np.float64]
-WrenchSource = Callable[[float], tuple[F64, F64]]
-"""``t_s`` → (force N (3,), torque N·m (3,)), sensor frame; as ``fakes.netft.WrenchSource``."""
 _INT16_MIN, _INT16_MAX = -(2**15), 2**15 - 1
 
 
@@ -59,7 +56,7 @@ def default_matrix(counts_per_force: int, counts_per_torque: int) -> F64:
     return matrix
 
 
-class FakeNetCAN:
+class FakeNetCAN(DeviceFake):
     """The board on a python-can bus; a context manager with ``start()``/``stop()``."""
 
     def __init__(
@@ -125,19 +122,6 @@ class FakeNetCAN:
         if self._bus is not None:
             self._bus.shutdown()
             self._bus = None
-
-    close = stop
-
-    def __enter__(self) -> Self:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def settings(self, *, rate_hz: float = 1000.0, timeout_s: float = 0.05) -> NetCANSettings:
         """Rig settings that point a ``NetCANDriver`` at this fake."""

@@ -21,8 +21,6 @@ import socketserver
 import threading
 import time
 import urllib.parse
-from collections.abc import Callable
-from types import TracebackType
 from typing import Self
 
 import numpy as np
@@ -41,13 +39,12 @@ from acquisition.drivers.rdt import (
     RdtRequest,
 )
 from acquisition.errors import AcquisitionError
+from acquisition.fakes.base import DeviceFake, WrenchSource
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
 from acquisition.sim.clip import SimulatedClip
 from schemas.rig import NetFTSettings
 
 F64 = npt.NDArray[np.float64]
-WrenchSource = Callable[[float], tuple[F64, F64]]
-"""``t_s`` (s since the fake's time origin) → (force N (3,), torque N·m (3,)), sensor frame."""
 
 _INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 _MIN_WAKE_S = 0.001
@@ -118,7 +115,7 @@ def wrench_source_from_clip(clip: SimulatedClip, loop: bool = True) -> WrenchSou
     return source
 
 
-class FakeNetFT:
+class FakeNetFT(DeviceFake):
     """The device on loopback: UDP RDT, HTTP ``/netftapi2.xml`` + ``/comm.cgi``, TCP 49151.
 
     Ports 0 pick free ephemeral ports; read the bound ones from ``rdt_port``, ``http_port``,
@@ -235,19 +232,6 @@ class FakeNetFT:
             thread.join()
         self._threads = []
         self._close_sockets()
-
-    close = stop
-
-    def __enter__(self) -> Self:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def _close_sockets(self) -> None:
         if self._udp is not None:
