@@ -8,11 +8,16 @@ envelope: the supporting line of the pairs' lower convex hull that minimises the
 spikes lie above the envelope and cannot pull it; the fit is biased only by the smallest delays.
 
 Host times here are seconds since the session start (``SessionInfo.start_time_ns``).
+
+``align_clip`` applies the fits to one clip: every stream mapped onto the host clock (device
+times where a stream has them, receive times otherwise), resampled at the camera frames'
+instants, with the quality flags of contract 4.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -20,13 +25,30 @@ from scipy import signal
 from scipy.spatial import ConvexHull, QhullError
 
 from dataset.errors import DatasetError
+from dataset.features import assemble_state, flatten_jacobian, joints_with_jaw
+from dataset.reader import JointArrays, SessionArrays
+from dataset.resample import Method, Resampled, default_cutoff_hz, median_period_s, resample
+from schemas import topics
+from schemas.ati import RDT_STATUS_ERROR_BIT
+from schemas.dataset import CurationParameters, QualityFlag
+from schemas.session import SessionInfo
 
 F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
 
 #: Low-pass applied to both force magnitudes before cross-correlating them, Hz.
 REFINE_CUTOFF_HZ = 20.0
 #: Fewest pairs a clock fit accepts.
 MIN_FIT_SAMPLES = 3
+#: Least correlation between sensor and robot force for ``--refine-offset`` to move the clock.
+MIN_REFINE_CORRELATION = 0.9
+#: Joints each joint-state topic carries (the dVRK's order, ``schemas.topics``).
+JOINT_COUNTS: dict[str, int] = {
+    topics.PSM_MEASURED_JS: len(topics.PSM_JOINT_NAMES),
+    topics.PSM_SETPOINT_JS: len(topics.PSM_JOINT_NAMES),
+    topics.JAW_MEASURED_JS: len(topics.JAW_JOINT_NAMES),
+    topics.JAW_SETPOINT_JS: len(topics.JAW_JOINT_NAMES),
+}
 
 
 class ClockFitError(DatasetError, ValueError):
@@ -194,3 +216,225 @@ def refine_offset_s(
             frac = 0.5 * float(c[i - 1] - c[i + 1]) / float(denom)
     # r(t) ≈ s(t − lag): the sensor's samples sit ``lag`` too early on the host clock.
     return (float(lag[i]) + frac) / grid_hz, float(c[i]) / inner_norm
+
+
+# -- one clip ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StreamTimes:
+    """One stream's sample instants on the host clock (s since the session start)."""
+
+    host_s: F64
+    source: Literal["device", "receive"]
+
+
+def _receive_s(log_time_ns: I64, start_ns: int) -> F64:
+    return np.asarray((log_time_ns - start_ns) / 1e9, dtype=np.float64)
+
+
+def _fit_device(
+    device: str, device_time_s: F64, log_time_ns: I64, start_ns: int
+) -> ClockFit | None:
+    if device_time_s.size == 0 or not np.all(np.isfinite(device_time_s)):
+        return None
+    try:
+        return fit_clock(device, device_time_s, _receive_s(log_time_ns, start_ns))
+    except ClockFitError:
+        return None
+
+
+def _times(
+    fit: ClockFit | None, device_time_s: F64, log_time_ns: I64, start_ns: int
+) -> StreamTimes:
+    """Mapped device times where the stream has them all, else receive times."""
+    if fit is not None and device_time_s.size and np.all(np.isfinite(device_time_s)):
+        return StreamTimes(fit.to_host_s(device_time_s), "device")
+    return StreamTimes(_receive_s(log_time_ns, start_ns), "receive")
+
+
+@dataclass(frozen=True)
+class AlignedClip:
+    """A clip's streams read at each camera frame (all frames, before trimming)."""
+
+    frame_host_s: F64
+    state: npt.NDArray[np.float32]
+    force: npt.NDArray[np.float32]
+    torque: npt.NDArray[np.float32]
+    jacobian: npt.NDArray[np.float32]
+    flags: npt.NDArray[np.int32]
+    clock_fit: dict[str, dict[str, float]]
+    fps: float
+
+
+def align_clip(
+    arrays: SessionArrays,
+    info: SessionInfo,
+    params: CurationParameters,
+    camera_latency_s: float | None = None,
+) -> AlignedClip:
+    """Fit the clocks, then resample every stream at the camera frames' host instants.
+
+    Each device's known constant latency (``SessionInfo.latency_s``, e.g. the camera's exposure
+    and read-out before transfer, measured once per rig) is subtracted from its mapped times:
+    no receive-time fit can tell a constant delay from a clock offset. ``camera_latency_s``
+    overrides the session's value for the camera.
+    """
+    start_ns = info.start_time_ns
+    cam = arrays.camera
+    latency = {d: float(info.latency_s.get(d, 0.0)) for d in ("force_sensor", "psm", "camera")}
+    if camera_latency_s is not None:
+        latency["camera"] = camera_latency_s
+    raw_fits: dict[str, ClockFit | None] = {
+        "force_sensor": _fit_device(
+            "force_sensor", arrays.force.device_time_s, arrays.force.log_time_ns, start_ns
+        ),
+        "psm": _fit_device(
+            "psm", arrays.measured_js.device_time_s, arrays.measured_js.log_time_ns, start_ns
+        ),
+        "camera": _fit_device("camera", cam.device_time_s, cam.log_time_ns, start_ns),
+    }
+    fits = {d: None if f is None else f.shifted(-latency[d]) for d, f in raw_fits.items()}
+    cam_fit = fits["camera"]
+    if cam_fit is not None:
+        frame_t = cam_fit.to_host_s(cam.device_time_s)
+    else:
+        frame_t = _receive_s(cam.log_time_ns, start_ns) - latency["camera"]
+    fps = 1.0 / median_period_s(np.sort(frame_t)) if frame_t.size > 1 else 30.0
+    method = Method(params.method)
+    cutoff = params.cutoff_hz if params.cutoff_hz is not None else default_cutoff_hz(fps)
+
+    def at(
+        fit: ClockFit | None,
+        arr_times: tuple[F64, I64],
+        values: F64,
+        valid: npt.NDArray[np.bool_] | None = None,
+        *,
+        quaternion: bool = False,
+    ) -> Resampled:
+        t = _times(fit, arr_times[0], arr_times[1], start_ns).host_s
+        v = np.array(values, dtype=np.float64).reshape(t.size, -1)
+        v[:, ~np.any(np.isfinite(v), axis=0)] = 0.0  # a field the source never sends
+        keep = np.all(np.isfinite(v), axis=1)
+        if valid is not None:
+            keep &= valid
+        return resample(
+            t[keep], v[keep], frame_t, method=method, cutoff_hz=cutoff, quaternion=quaternion
+        )
+
+    force_fit = fits["force_sensor"]
+    psm_fit = fits["psm"]
+    summary = {
+        d: {**(f.summary() if f is not None else {}), "latency_s": latency[d]}
+        for d, f in fits.items()
+    }
+    f, pw = arrays.force, arrays.psm_wrench
+    if params.refine_force_offset and force_fit is not None:
+        ft = _times(force_fit, f.device_time_s, f.log_time_ns, start_ns).host_s
+        pt = _times(psm_fit, pw.device_time_s, pw.log_time_ns, start_ns).host_s
+        shift, corr = refine_offset_s(ft, f.force_n, pt, pw.force_n)
+        if corr < MIN_REFINE_CORRELATION:
+            shift = 0.0  # the robot's estimate does not follow the sensor well enough to trust
+        force_fit = force_fit.shifted(shift)
+        summary["force_sensor"] = {
+            **summary["force_sensor"],
+            **force_fit.summary(),
+            "refined_shift_s": shift,
+            "refine_correlation": corr,
+        }
+
+    sensor_ok = (f.status < 0) | ((f.status & RDT_STATUS_ERROR_BIT) == 0)  # -1: no status word
+    force = at(force_fit, (f.device_time_s, f.log_time_ns), f.force_n, sensor_ok)
+    torque = at(force_fit, (f.device_time_s, f.log_time_ns), f.torque_nm, sensor_ok)
+
+    def joints(js: JointArrays, topic: str) -> tuple[Resampled, Resampled, Resampled]:
+        tt = (js.device_time_s, js.log_time_ns)
+        width = JOINT_COUNTS[topic]
+        return (
+            at(psm_fit, tt, _width(js.position, width), js.valid),
+            at(psm_fit, tt, _width(js.velocity, width), js.valid),
+            at(psm_fit, tt, _width(js.effort, width), js.valid),
+        )
+
+    mq, mv, me = joints(arrays.measured_js, topics.PSM_MEASURED_JS)
+    sq, _sv, se = joints(arrays.setpoint_js, topics.PSM_SETPOINT_JS)
+    jq, jv, je = joints(arrays.jaw_measured_js, topics.JAW_MEASURED_JS)
+    jsq, _jsv, jse = joints(arrays.jaw_setpoint_js, topics.JAW_SETPOINT_JS)
+    pose = arrays.pose
+    ptimes = (pose.device_time_s, pose.log_time_ns)
+    pos = at(psm_fit, ptimes, pose.position_m, pose.valid)
+    quat = at(psm_fit, ptimes, pose.orientation_xyzw, pose.valid, quaternion=True)
+    tw = arrays.twist
+    ttimes = (tw.device_time_s, tw.log_time_ns)
+    lin = at(psm_fit, ttimes, tw.linear_mps, tw.valid)
+    ang = at(psm_fit, ttimes, tw.angular_radps, tw.valid)
+    wtimes = (pw.device_time_s, pw.log_time_ns)
+    psm_f = at(psm_fit, wtimes, pw.force_n)
+    psm_t = at(psm_fit, wtimes, pw.torque_nm)
+    jac = arrays.jacobian
+    jacobian = at(psm_fit, (jac.device_time_s, jac.log_time_ns), jac.data, jac.valid)
+
+    state = assemble_state(
+        {
+            "position": pos.values,
+            "orientation": quat.values,
+            "linear_velocity": lin.values,
+            "angular_velocity": ang.values,
+            "joint_position": joints_with_jaw(mq.values, jq.values),
+            "joint_velocity": joints_with_jaw(mv.values, jv.values),
+            "joint_effort": joints_with_jaw(me.values, je.values),
+            "joint_position_desired": joints_with_jaw(sq.values, jsq.values),
+            "joint_effort_desired": joints_with_jaw(se.values, jse.values),
+            "psm_force": psm_f.values,
+            "psm_torque": psm_t.values,
+        },
+        clip=info.clip.name,
+    )
+    psm_parts = [
+        mq,
+        mv,
+        me,
+        sq,
+        se,
+        jq,
+        jv,
+        je,
+        jsq,
+        jse,
+        pos,
+        quat,
+        lin,
+        ang,
+        psm_f,
+        psm_t,
+        jacobian,
+    ]
+    flags = np.zeros(frame_t.size, dtype=np.int32)
+    flags[force.gap | torque.gap] |= QualityFlag.FORCE_GAP
+    flags[force.uncovered | torque.uncovered] |= QualityFlag.FORCE_UNCOVERED
+    flags[np.logical_or.reduce([p.gap for p in psm_parts])] |= QualityFlag.PSM_GAP
+    flags[np.logical_or.reduce([p.uncovered for p in psm_parts])] |= QualityFlag.PSM_UNCOVERED
+    jumps = np.concatenate([[False], np.diff(cam.frame_index) > 1])
+    flags[(cam.dropped_before > 0) | jumps] |= QualityFlag.CAMERA_DROP
+    jac_values = jacobian.values.reshape(-1, 6, 6)
+    return AlignedClip(
+        frame_host_s=frame_t,
+        state=np.nan_to_num(state),
+        force=np.nan_to_num(force.values).astype(np.float32),
+        torque=np.nan_to_num(torque.values).astype(np.float32),
+        jacobian=np.nan_to_num(flatten_jacobian(jac_values)),
+        flags=flags,
+        clock_fit=summary,
+        fps=float(fps),
+    )
+
+
+def _width(values: F64, width: int) -> F64:
+    """Values as (n, width): missing columns (an empty field) become NaN, extras are cut."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v.reshape(v.shape[0], -1)
+    if v.shape[1] >= width:
+        return v[:, :width]
+    out = np.full((v.shape[0], width), np.nan)
+    out[:, : v.shape[1]] = v
+    return out

@@ -65,3 +65,15 @@ class DatasetInvalidError(DatasetError):
         self.root = root
         self.problems = list(problems)
         super().__init__(f"{root}: {len(self.problems)} problem(s) found")
+
+
+class CurationError(DatasetError):
+    """Curation cannot proceed (bad output directory, a clip that yields nothing usable)."""
+
+
+class SourceChangedError(CurationError):
+    """A source session's bytes differ from the manifest's sha256."""
+
+
+class OutputExistsError(CurationError, FileExistsError):
+    """The output directory already holds a finished dataset."""

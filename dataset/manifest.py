@@ -24,11 +24,8 @@ so editing one rule does not reshuffle the others.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import random
-import tempfile
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -55,9 +52,8 @@ from dataset.errors import (
 from dataset.presets import PRESETS
 from dataset.reader import SessionReader
 from schemas.conditions import ClipName, Configuration, Material, Tool
+from schemas.files import sha256_file, write_bytes_atomic
 from schemas.manifest import ManifestSource, Split, SplitManifest, Trim
-
-_HASH_BLOCK_BYTES = 1 << 20
 
 
 def _as_list(value: Any) -> Any:
@@ -187,15 +183,6 @@ class SessionEntry:
         )
 
 
-def sha256_of(path: Path) -> str:
-    """The file's sha256, hex."""
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        while block := f.read(_HASH_BLOCK_BYTES):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def scan_sessions(
     root: Path,
     *,
@@ -231,7 +218,7 @@ def scan_sessions(
                 f"clip {clip.name} is in two session files: {entries[clip.name].path} and {path}"
             )
         entries[clip.name] = SessionEntry(
-            clip, path, relative, sha256_of(path), duration_s, operator
+            clip, path, relative, sha256_file(path), duration_s, operator
         )
     return [entries[name] for name in sorted(entries)]
 
@@ -355,18 +342,7 @@ def write_manifest(manifest: SplitManifest, path: Path, *, overwrite: bool = Fal
     """Write ``manifest`` to ``path`` atomically (a temporary file, then a rename)."""
     if path.exists() and not overwrite:
         raise ManifestError(f"{path}: already exists (pass overwrite / --force to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = manifest_json(manifest)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(path, manifest_json(manifest).encode("utf-8"), fsync=True)
     return path
 
 

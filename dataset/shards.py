@@ -9,9 +9,7 @@ no timestamps), and a shard appears under its final name only when whole.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
@@ -22,14 +20,12 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from dataset.errors import DatasetError
-from schemas.dataset import ROW_COLUMNS, ShardInfo, load_dataset_info
+from schemas.dataset import DATA_DIR, INFO_FILE, ROW_COLUMNS, ShardInfo, load_dataset_info
 from schemas.errors import SchemaError
+from schemas.files import atomic_path, sha256_file
 from schemas.manifest import Split
 
-#: Layout of a dataset directory.
-INFO_FILE = "info.json"
-MANIFEST_FILE = "manifest.json"
-DATA_DIR = "data"
+#: A shard's file name under ``data/{split}/``.
 SHARD_PATTERN = "shard-{index:05d}.parquet"
 #: Rows per Parquet row group (the unit ``iter_split_batches`` yields).
 ROW_GROUP_ROWS = 256
@@ -101,32 +97,28 @@ def _column_compression() -> dict[str, str]:
 
 def write_table_atomic(table: pa.Table, path: Path) -> tuple[str, int]:
     """Write ``table`` to ``path`` via a temporary name; returns (sha256, size in bytes)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    path.parent.mkdir(parents=True, exist_ok=True)
     codecs = _column_compression()
     try:
-        pq.write_table(
-            table,
-            tmp,
-            row_group_size=ROW_GROUP_ROWS,
-            compression=codecs,
-            compression_level={
-                name: COMPRESSION_LEVEL for name, codec in codecs.items() if codec == COMPRESSION
-            },
-            use_dictionary=list(DICTIONARY_COLUMNS),
-            write_statistics=True,
-            version="2.6",
-        )
-        digest = hashlib.sha256()
-        with open(tmp, "rb") as f:
-            while block := f.read(1 << 20):
-                digest.update(block)
-        size = tmp.stat().st_size
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            pq.write_table(
+                table,
+                tmp,
+                row_group_size=ROW_GROUP_ROWS,
+                compression=codecs,
+                compression_level={
+                    name: COMPRESSION_LEVEL
+                    for name, codec in codecs.items()
+                    if codec == COMPRESSION
+                },
+                use_dictionary=list(DICTIONARY_COLUMNS),
+                write_statistics=True,
+                version="2.6",
+            )
+            digest = sha256_file(tmp)
+            size = tmp.stat().st_size
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise ShardError(f"{path}: cannot write shard: {exc.strerror or exc}") from exc
-    return digest.hexdigest(), size
+    return digest, size
 
 
 def row_bytes(table: pa.Table) -> list[int]:

@@ -8,7 +8,6 @@ the ``huggingface`` schema metadata; nothing unlisted or temporary may lie under
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -17,15 +16,20 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from schemas.dataset import ROW_COLUMNS, DatasetInfo, ShardInfo, load_dataset_info
+from schemas.dataset import (
+    DATA_DIR,
+    INFO_FILE,
+    MANIFEST_FILE,
+    ROW_COLUMNS,
+    DatasetInfo,
+    ShardInfo,
+    load_dataset_info,
+)
 from schemas.errors import SchemaError
+from schemas.files import sha256_file
 from schemas.manifest import SplitManifest, load_manifest
 
-INFO_FILE = "info.json"
-MANIFEST_FILE = "manifest.json"
-DATA_DIR = "data"
 _TEMP_MARKERS = (".tmp", ".partial", ".part", ".incomplete")
-_HASH_BLOCK_BYTES = 1 << 20
 
 _SCALARS: dict[str, tuple[pa.DataType, ...]] = {
     "string": (pa.string(), pa.large_string()),
@@ -131,14 +135,6 @@ def _check_hf_metadata(schema: pa.Schema) -> list[str]:
     return problems
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        while block := f.read(_HASH_BLOCK_BYTES):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _is_temporary(name: str) -> bool:
     return name.startswith(".") or any(m in name for m in _TEMP_MARKERS)
 
@@ -167,7 +163,7 @@ def _check_shard(root: Path, shard: ShardInfo, *, hash_files: bool) -> list[Prob
     if size != shard.size_bytes:
         bad(f"size is {size} bytes, info.json says {shard.size_bytes}")
     if hash_files:
-        digest = _sha256(path)
+        digest = sha256_file(path)
         if digest != shard.sha256:
             bad(f"sha256 is {digest}, info.json says {shard.sha256}")
     try:

@@ -37,7 +37,7 @@ from torch.utils.data import Dataset, Sampler
 from dataset.errors import DatasetError
 from dataset.shards import iter_split_batches, split_shard_paths
 from estimators.errors import DataError
-from schemas.dataset import DatasetInfo, load_dataset_info
+from schemas.dataset import INFO_FILE, DatasetInfo, load_dataset_info
 from schemas.errors import SchemaError
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
 from schemas.manifest import Split
@@ -83,7 +83,7 @@ class Normalisation:
     force_std: NDArray[np.float32]
 
     @classmethod
-    def from_info(cls, info: DatasetInfo, source: str = "info.json") -> Normalisation:
+    def from_info(cls, info: DatasetInfo, source: str = INFO_FILE) -> Normalisation:
         """Take ``stats['state']`` and ``stats['force']`` of ``info.json``."""
         try:
             state, force = info.stats["state"], info.stats["force"]
@@ -278,7 +278,7 @@ def read_split_rows(root: Path, split: Split | str, info: DatasetInfo | None = N
 def load_info(root: Path) -> DatasetInfo:
     """``root/info.json``, validated; a contract error becomes a :class:`DataError`."""
     try:
-        return load_dataset_info(root / "info.json")
+        return load_dataset_info(root / INFO_FILE)
     except SchemaError as exc:
         raise DataError(str(exc)) from exc
 
@@ -366,9 +366,7 @@ class FrameDataset(Dataset[Sample]):
         self.root = Path(root)
         self.split = Split(split)
         self.info = load_info(self.root)
-        self.norm = normalisation or Normalisation.from_info(
-            self.info, str(self.root / "info.json")
-        )
+        self.norm = normalisation or Normalisation.from_info(self.info, str(self.root / INFO_FILE))
         self.rows = read_split_rows(self.root, self.split, self.info)
         self.image_size = image_size
         self.ablate = Ablation(ablate) if ablate is not None else None

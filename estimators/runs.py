@@ -17,12 +17,10 @@ Checkpoints hold only tensors, numbers, strings, lists and dicts, so they load w
 
 from __future__ import annotations
 
-import hashlib
 import platform
 import shutil
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -36,8 +34,11 @@ from torch.utils.data import DataLoader
 from estimators.data import ClipSampler, FrameDataset, Normalisation, SequenceDataset, load_info
 from estimators.errors import CheckpointError, RunDirError
 from estimators.models import ModelConfig, ModelKind, build_model
+from schemas.dataset import INFO_FILE
 from schemas.features import Ablation
+from schemas.files import sha256_file
 from schemas.manifest import Split
+from schemas.version import software_version
 
 RUN_FORMAT: Literal[1] = 1
 CONFIG_NAME = "config.json"
@@ -122,33 +123,20 @@ class RunPaths:
         return self.root / CHECKPOINT_DIR / LAST_NAME
 
 
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def dataset_ref(root: Path) -> DatasetRef:
     """Hashes that identify a dataset: info.json's sha256 and its shards' listed sha256s."""
     info = load_info(root)
     return DatasetRef(
         root=str(root),
-        info_sha256=sha256_file(root / "info.json"),
+        info_sha256=sha256_file(root / INFO_FILE),
         shard_sha256={s.path: s.sha256 for s in info.shards},
     )
 
 
 def software_versions() -> dict[str, str]:
     """Versions that change a run's numbers."""
-    try:
-        forcekit = metadata.version("forcekit")
-    except metadata.PackageNotFoundError:
-        forcekit = "unknown"
     return {
-        "forcekit": forcekit,
+        "forcekit": software_version(),
         "torch": torch.__version__,
         "python": platform.python_version(),
         "numpy": np.__version__,

@@ -33,7 +33,7 @@ from estimators import physics as phys
 from estimators.errors import EstimatorError
 from estimators.physics import ForcePredictions, read_split
 from schemas.conditions import Condition, Configuration
-from schemas.dataset import DatasetInfo, load_dataset_info
+from schemas.dataset import INFO_FILE, MANIFEST_FILE, DatasetInfo, load_dataset_info
 from schemas.errors import SchemaError
 from schemas.features import FORCE_LABELS
 from schemas.manifest import Split, load_manifest
@@ -143,7 +143,7 @@ def curation_trims(dataset_root: Path, info: DatasetInfo | None) -> dict[str, tu
     """(head, tail) frames already dropped per split at curation: info.json, else manifest.json."""
     if info is not None and info.trims:
         return {str(k): (int(v[0]), int(v[1])) for k, v in info.trims.items()}
-    manifest_path = dataset_root / "manifest.json"
+    manifest_path = dataset_root / MANIFEST_FILE
     if manifest_path.is_file():
         try:
             manifest = load_manifest(manifest_path)
@@ -372,7 +372,7 @@ class ScoreReport:
 
 def _info(dataset_root: Path) -> DatasetInfo:
     try:
-        return load_dataset_info(dataset_root / "info.json")
+        return load_dataset_info(dataset_root / INFO_FILE)
     except SchemaError as exc:
         raise EstimatorError(str(exc)) from exc
 

@@ -19,6 +19,12 @@ from schemas.session import CropBox
 
 DATASET_VERSION = 1
 
+#: A dataset folder's layout: its info, the copy of the manifest it was built from, and the
+#: folder of shards (``data/{split}/shard-NNNNN.parquet``).
+INFO_FILE = "info.json"
+MANIFEST_FILE = "manifest.json"
+DATA_DIR = "data"
+
 #: Row columns in order: name → (element type, fixed length or None for a scalar).
 ROW_COLUMNS: dict[str, tuple[str, int | None]] = {
     "clip": ("string", None),

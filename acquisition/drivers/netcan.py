@@ -30,15 +30,16 @@ from acquisition.drivers.rdt import (
     torque_scale_to_nm,
 )
 from acquisition.errors import AcquisitionError, DeviceConnectionError, DeviceError
+from schemas.ati import NETCAN_STATUS_BUS_ERROR_BIT, NETCAN_STATUS_ERROR_BIT
 from schemas.messages import WrenchSample
 from schemas.rig import NetCANSettings
 from schemas.session import DeviceInfo
 from schemas.topics import FORCE
 
-STATUS_ERROR_BIT = 1 << 15
-"""Status bit 15: any error."""
-STATUS_BUS_ERROR_BIT = 1 << 14
-"""Status bit 14: CAN bus error."""
+STATUS_ERROR_BIT = NETCAN_STATUS_ERROR_BIT
+"""Status bit 15: any error (``schemas.ati``)."""
+STATUS_BUS_ERROR_BIT = NETCAN_STATUS_BUS_ERROR_BIT
+"""Status bit 14: CAN bus error (``schemas.ati``)."""
 _CATCH_UP_S = 0.1
 """Behind the poll schedule by more than this, the driver re-anchors instead of bursting."""
 

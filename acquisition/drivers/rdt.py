@@ -16,6 +16,7 @@ from enum import IntEnum
 from typing import ClassVar, Self
 
 from acquisition.errors import AcquisitionError
+from schemas.ati import RDT_STATUS_ERROR_BIT
 
 RDT_HEADER = 0x1234
 """First field of every RDT request and of the READCALINFO answer."""
@@ -25,8 +26,8 @@ CALIBRATION_PORT = 49151
 MAX_BUFFER_SIZE = 40
 """``comrdtbsiz`` upper bound: records per buffered datagram."""
 MAX_RATE_HZ = 7000
-STATUS_ERROR_BIT = 1 << 31
-"""Status word bit 31: an error or a latched monitor condition."""
+STATUS_ERROR_BIT = RDT_STATUS_ERROR_BIT
+"""Status word bit 31: an error or a latched monitor condition (``schemas.ati``)."""
 
 
 class RdtDecodeError(AcquisitionError, ValueError):

@@ -10,14 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dataset.curate import (
-    CurationEvent,
-    OutputExistsError,
-    SourceChangedError,
-    align_clip,
-    curate_clip,
-    curate_dataset,
-)
+from dataset.align import align_clip
+from dataset.curate import CurationEvent, curate_clip, curate_dataset
+from dataset.errors import OutputExistsError, SourceChangedError
 from dataset.images import decode
 from dataset.reader import SessionReader
 from dataset.shards import read_split

@@ -17,9 +17,9 @@ from estimators.runs import (
     load_run,
     make_dataset,
     predict,
-    sha256_file,
 )
 from estimators.train import _loader, train
+from schemas.files import sha256_file
 
 
 def _config(root: Path, out: Path, kind: str, **over: object) -> TrainConfig:

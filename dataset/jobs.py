@@ -1,0 +1,199 @@
+"""Curation jobs: one per manifest clip, what its result depends on, and the result's cache.
+
+A ``ClipJob`` is what crosses to wherever the clip is curated (small and picklable); a
+``ClipSummary`` is what comes back (everything of the clip but its rows). The rows wait in a
+cache file, ``OUT/.work/{clip}.parquet``, whose schema metadata holds the summary and the key it
+was computed under; an interrupted run resumes from every whole, matching cache file.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from dataset.errors import CurationError, SourceChangedError
+from dataset.shards import write_table_atomic
+from dataset.stats import RunningStats
+from schemas.dataset import CurationParameters, FeatureStats
+from schemas.errors import SchemaError
+from schemas.files import sha256_file
+from schemas.manifest import Split, SplitManifest, Trim
+from schemas.session import CropBox
+
+#: Where per-clip results wait until the shards are written.
+WORK_DIR = ".work"
+#: The schema-metadata key of a cached clip result.
+_CACHE_KEY = b"forcekit_clip"
+
+
+@dataclass(frozen=True)
+class ClipSummary:
+    """Everything of a curated clip but its rows (small, crosses process boundaries).
+
+    ``stats`` holds the clip's ``state``, ``force`` and ``torque`` statistics; ``clock_fit``
+    what ``info.json`` records per device; ``image_size`` is (width, height) in pixels.
+    """
+
+    clip: str
+    rows: int
+    stats: dict[str, RunningStats]
+    clock_fit: dict[str, dict[str, float]]
+    crop_box: CropBox | None
+    fps: float
+    image_size: tuple[int, int]
+    cached: bool = False
+
+    def to_json(self) -> str:
+        """The summary as the cache stores it (``cached`` is not stored)."""
+        return json.dumps(
+            {
+                "clip": self.clip,
+                "rows": self.rows,
+                "stats": {k: v.to_feature_stats().model_dump() for k, v in self.stats.items()},
+                "clock_fit": self.clock_fit,
+                "crop_box": None if self.crop_box is None else self.crop_box.model_dump(),
+                "fps": self.fps,
+                "image_size": list(self.image_size),
+            }
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> ClipSummary:
+        """A summary read back from the cache (``cached`` is set)."""
+        raw = json.loads(text)
+        return cls(
+            clip=raw["clip"],
+            rows=int(raw["rows"]),
+            stats={
+                k: RunningStats.from_feature_stats(FeatureStats.model_validate(v))
+                for k, v in raw["stats"].items()
+            },
+            clock_fit=raw["clock_fit"],
+            crop_box=None if raw["crop_box"] is None else CropBox.model_validate(raw["crop_box"]),
+            fps=float(raw["fps"]),
+            image_size=(int(raw["image_size"][0]), int(raw["image_size"][1])),
+            cached=True,
+        )
+
+
+@dataclass(frozen=True)
+class ClipJob:
+    """One clip to curate, as the executor receives it."""
+
+    clip: str
+    split: Split
+    source: Path
+    relative_path: str
+    sha256: str
+    trim: Trim
+    params: CurationParameters
+    work_dir: Path
+    camera_latency_s: float | None = None
+
+    @property
+    def cache_path(self) -> Path:
+        """Where the clip's rows wait (a table of ``shard_schema()``)."""
+        return self.work_dir / f"{self.clip}.parquet"
+
+    @property
+    def cache_key(self) -> str:
+        """What the cached result depends on."""
+        return json.dumps(
+            {
+                "sha256": self.sha256,
+                "params": self.params.model_dump(mode="json"),
+                "trim": self.trim.model_dump(mode="json"),
+                "camera_latency_s": self.camera_latency_s,
+            },
+            sort_keys=True,
+        )
+
+
+def check_source(job: ClipJob) -> None:
+    """Refuse a source whose bytes differ from the manifest's hash."""
+    try:
+        actual = sha256_file(job.source)
+    except OSError as exc:
+        raise CurationError(f"{job.source}: cannot read source: {exc.strerror or exc}") from exc
+    if actual != job.sha256:
+        raise SourceChangedError(
+            f"clip {job.clip}: {job.source} has sha256 {actual}, the manifest says {job.sha256}; "
+            "the source changed since the manifest was built"
+        )
+
+
+def load_cached(job: ClipJob) -> ClipSummary | None:
+    """The cached summary of ``job`` if a whole, matching result is under ``.work/``."""
+    if not job.cache_path.exists():
+        return None
+    try:
+        meta = pq.read_schema(job.cache_path).metadata or {}
+    except (OSError, pa.ArrowInvalid):
+        return None
+    raw = meta.get(_CACHE_KEY)
+    if raw is None:
+        return None
+    entry = json.loads(raw)
+    if entry.get("key") != job.cache_key:
+        return None
+    return ClipSummary.from_json(entry["summary"])
+
+
+def store_cached(job: ClipJob, table: pa.Table, summary: ClipSummary) -> None:
+    """Cache a clip's rows with its summary and key (the file appears whole or not at all)."""
+    entry = json.dumps({"key": job.cache_key, "summary": summary.to_json()})
+    tagged = table.replace_schema_metadata(
+        {**(table.schema.metadata or {}), _CACHE_KEY: entry.encode()}
+    )
+    job.cache_path.parent.mkdir(parents=True, exist_ok=True)
+    write_table_atomic(tagged, job.cache_path)
+
+
+def read_cached_rows(job: ClipJob) -> pa.Table:
+    """A cached clip's rows, without the cache's metadata (as the shards take them)."""
+    return pq.read_table(job.cache_path).replace_schema_metadata(None)
+
+
+def resolve_sessions_root(manifest: SplitManifest, manifest_path: Path) -> Path:
+    """The manifest's sessions root: as given if it exists, else beside the manifest."""
+    root = Path(manifest.sessions_root)
+    if root.is_absolute() or root.exists():
+        return root
+    beside = manifest_path.parent / root
+    return beside if beside.exists() else root
+
+
+def plan_jobs(
+    manifest: SplitManifest,
+    sessions_root: Path,
+    params: CurationParameters,
+    work_dir: Path,
+    camera_latency_s: float | None = None,
+) -> list[ClipJob]:
+    """One job per manifest source, in the manifest's split order."""
+    jobs = []
+    for split, src in manifest.sources():
+        try:
+            path = src.resolve(sessions_root)
+        except SchemaError as exc:
+            raise CurationError(str(exc)) from exc
+        if not path.is_file():
+            raise CurationError(f"clip {src.clip}: source {path} does not exist")
+        jobs.append(
+            ClipJob(
+                clip=src.clip.name,
+                split=split,
+                source=path,
+                relative_path=src.path,
+                sha256=src.sha256,
+                trim=manifest.trim(split),
+                params=params,
+                work_dir=work_dir,
+                camera_latency_s=camera_latency_s,
+            )
+        )
+    return jobs
