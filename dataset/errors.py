@@ -58,15 +58,6 @@ class OutsideRootError(ManifestError):
     """A session file resolves outside the sessions root (a link pointing away)."""
 
 
-class DatasetInvalidError(DatasetError):
-    """``verify`` found problems; ``problems`` lists each as ``file: what is wrong``."""
-
-    def __init__(self, root: str, problems: list[str]) -> None:
-        self.root = root
-        self.problems = list(problems)
-        super().__init__(f"{root}: {len(self.problems)} problem(s) found")
-
-
 class CurationError(DatasetError):
     """Curation cannot proceed (bad output directory, a clip that yields nothing usable)."""
 

@@ -161,11 +161,6 @@ class ResNet(nn.Module):
             p.requires_grad_(False)
         self.bn1.eval()
 
-    @property
-    def stem_frozen(self) -> bool:
-        """Whether :meth:`freeze_stem` was called."""
-        return self._stem_frozen
-
     def train(self, mode: bool = True) -> ResNet:
         super().train(mode)
         if self._stem_frozen:

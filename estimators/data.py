@@ -210,18 +210,16 @@ class SplitRows:
         return len(self.clip)
 
 
-def read_split_rows(root: Path, split: Split | str, info: DatasetInfo | None = None) -> SplitRows:
+def read_split_rows(root: Path, split: Split | str) -> SplitRows:
     """Read a split's small columns (through ``dataset.shards.iter_split_batches``, one row
     group at a time, shards in ``info.json``'s order) and where each row's image lives."""
-    if info is None:
-        load_info(root)
     split = Split(split)
     try:
         paths = split_shard_paths(root, split)
     except DatasetError as exc:
         raise DataError(str(exc)) from exc
     if not paths:
-        raise DataError(f"{root / 'info.json'}: split {split} has no shards")
+        raise DataError(f"{root / INFO_FILE}: split {split} has no shards")
     layout: list[tuple[int, int, int]] = []  # (shard, row group, rows) of non-empty row groups
     for si, path in enumerate(paths):
         try:
@@ -367,7 +365,7 @@ class FrameDataset(Dataset[Sample]):
         self.split = Split(split)
         self.info = load_info(self.root)
         self.norm = normalisation or Normalisation.from_info(self.info, str(self.root / INFO_FILE))
-        self.rows = read_split_rows(self.root, self.split, self.info)
+        self.rows = read_split_rows(self.root, self.split)
         self.image_size = image_size
         self.ablate = Ablation(ablate) if ablate is not None else None
         self.load_images = load_images

@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +39,8 @@ from schemas.features import FORCE_LABELS
 from schemas.manifest import Split, load_manifest
 
 if TYPE_CHECKING:
+    from rich.table import Table
+
     from estimators.runs import LoadedRun
 
 F64 = npt.NDArray[np.float64]
@@ -63,19 +65,6 @@ COLUMN_TITLES: dict[str, str] = {
 }
 DVRK_LABEL = "dVRK estimate"
 PHYSICS_LABEL = "physics"
-
-
-class PredictionsLike(Protocol):
-    """Per-row estimates: what ``estimators.runs.predict`` and the baselines return."""
-
-    @property
-    def force_n(self) -> Any: ...  # (n, 3) N, sensor frame
-    @property
-    def clip(self) -> Any: ...  # (n,) clip names
-    @property
-    def frame_index(self) -> Any: ...  # (n,)
-    @property
-    def condition(self) -> Any: ...  # (n,)
 
 
 @dataclass(frozen=True)
@@ -211,7 +200,7 @@ def concat_labels(parts: Sequence[Labels]) -> Labels:
     )
 
 
-def align(pred: PredictionsLike, labels: Labels, source: str) -> F64:
+def align(pred: ForcePredictions, labels: Labels, source: str) -> F64:
     """The predictions reordered to the labels' rows (n, 3); every label row needs one."""
     index = {
         (str(c), int(f)): i
@@ -342,7 +331,7 @@ def to_json(scores: Sequence[ModelScore], meta: Mapping[str, Any]) -> dict[str, 
     }
 
 
-def rich_table(scores: Sequence[ModelScore]) -> Any:
+def rich_table(scores: Sequence[ModelScore]) -> Table:
     """Table I as a ``rich.table.Table``."""
     from rich.table import Table
 
@@ -403,7 +392,7 @@ def unique_labels(labels: Sequence[str]) -> list[str]:
 
 
 def predictions_for_splits(
-    predict_split: Callable[[str], PredictionsLike], splits: Sequence[str]
+    predict_split: Callable[[str], ForcePredictions], splits: Sequence[str]
 ) -> ForcePredictions:
     """Concatenate ``predict_split(split)`` over ``splits``."""
     parts = [predict_split(s) for s in splits]
@@ -526,10 +515,18 @@ def _dvrk_frame(fitted: phys.PhysicsModel | None, train: phys.ArmRows | None) ->
     return np.eye(3), "none (PSM base frame)"
 
 
-def _run_predict(run: LoadedRun, dataset_root: Path, batch_size: int, split: str) -> Any:
+def _run_predict(
+    run: LoadedRun, dataset_root: Path, batch_size: int, split: str
+) -> ForcePredictions:
     from estimators import runs
 
-    return runs.predict(run, dataset_root, split, batch_size)
+    p = runs.predict(run, dataset_root, split, batch_size)
+    return ForcePredictions(
+        force_n=np.asarray(p.force_n, dtype=np.float64),
+        clip=p.clip,
+        frame_index=p.frame_index,
+        condition=p.condition,
+    )
 
 
 def _dvrk_split(
