@@ -14,7 +14,6 @@ from one run compare with each other, not with another run's.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -27,6 +26,7 @@ from dataset.images import ImagePlan, process_frame
 from dataset.reader import SessionReader
 from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters
+from schemas.files import sha256_file
 from schemas.manifest import ManifestSource, Split, SplitManifest
 
 
@@ -99,7 +99,7 @@ def curate_fps(paths: list[Path], params: CurationParameters, workers: int, tmp:
                 ManifestSource(
                     clip=p.stem,
                     path=p.name,
-                    sha256=hashlib.sha256(p.read_bytes()).hexdigest(),
+                    sha256=sha256_file(p),
                 )
                 for p in paths
             ]

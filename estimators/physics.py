@@ -56,6 +56,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from estimators.errors import EstimatorError
 from schemas.features import SLICES
+from schemas.files import write_bytes_atomic
 from schemas.manifest import Split
 
 F64 = npt.NDArray[np.float64]
@@ -536,9 +537,7 @@ def save_run(model: PhysicsModel, run_dir: Path) -> Path:
     """Write ``run_dir/physics.json`` (directory created); returns the file's path."""
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / PHYSICS_FILE
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(to_json(model), indent=2) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    write_bytes_atomic(path, (json.dumps(to_json(model), indent=2) + "\n").encode("utf-8"))
     return path
 
 

@@ -36,7 +36,7 @@ from estimators.errors import CheckpointError, RunDirError
 from estimators.models import ModelConfig, ModelKind, build_model
 from schemas.dataset import INFO_FILE
 from schemas.features import Ablation
-from schemas.files import sha256_file
+from schemas.files import atomic_path, sha256_file, write_bytes_atomic
 from schemas.manifest import Split
 from schemas.version import software_version
 
@@ -192,9 +192,7 @@ def prepare_run_dir(run_dir: Path, *, resume: bool, force: bool) -> RunPaths:
 
 def write_run_config(paths: RunPaths, config: RunConfig) -> None:
     """Write ``config.json`` (via a temporary file and rename)."""
-    tmp = paths.config.with_suffix(".json.tmp")
-    tmp.write_text(config.model_dump_json(indent=2) + "\n", encoding="utf-8")
-    tmp.replace(paths.config)
+    write_bytes_atomic(paths.config, (config.model_dump_json(indent=2) + "\n").encode("utf-8"))
 
 
 def read_run_config(run_dir: Path) -> RunConfig:
@@ -212,9 +210,8 @@ def read_run_config(run_dir: Path) -> RunConfig:
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     """``torch.save`` via a temporary file and rename, so a crash never leaves half a file."""
-    tmp = path.with_suffix(".pt.tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
