@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +131,21 @@ def test_same_inputs_same_bytes_also_on_a_process_pool(
     curate_dataset(manifest, again, PARAMS, workers=2)
     assert _shard_hashes(again) == _shard_hashes(out)
     assert (again / "info.json").read_bytes() == (out / "info.json").read_bytes()
+
+
+def test_any_concurrent_futures_executor_gives_the_same_bytes(
+    built: tuple[Path, DatasetInfo], manifest: Path, tmp_path: Path
+) -> None:
+    out, _info = built
+    again = tmp_path / "threads"
+    events: list[CurationEvent] = []
+    with ThreadPoolExecutor(2) as pool:
+        curate_dataset(manifest, again, PARAMS, executor=pool, on_event=events.append)
+    assert _shard_hashes(again) == _shard_hashes(out)
+    assert (again / "info.json").read_bytes() == (out / "info.json").read_bytes()
+    assert sorted(e.clip for e in events if e.kind == "clip") == sorted(
+        c for clips in ASSIGNMENT.values() for c in clips
+    )
 
 
 class _StopError(Exception):
