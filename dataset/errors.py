@@ -58,10 +58,13 @@ class OutsideRootError(ManifestError):
     """A session file resolves outside the sessions root (a link pointing away)."""
 
 
-class DatasetInvalidError(DatasetError):
-    """``verify`` found problems; ``problems`` lists each as ``file: what is wrong``."""
+class CurationError(DatasetError):
+    """Curation cannot proceed (bad output directory, a clip that yields nothing usable)."""
 
-    def __init__(self, root: str, problems: list[str]) -> None:
-        self.root = root
-        self.problems = list(problems)
-        super().__init__(f"{root}: {len(self.problems)} problem(s) found")
+
+class SourceChangedError(CurationError):
+    """A source session's bytes differ from the manifest's sha256."""
+
+
+class OutputExistsError(CurationError, FileExistsError):
+    """The output directory already holds a finished dataset."""

@@ -37,7 +37,7 @@ from torch.utils.data import Dataset, Sampler
 from dataset.errors import DatasetError
 from dataset.shards import iter_split_batches, split_shard_paths
 from estimators.errors import DataError
-from schemas.dataset import DatasetInfo, load_dataset_info
+from schemas.dataset import INFO_FILE, DatasetInfo, load_dataset_info
 from schemas.errors import SchemaError
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
 from schemas.manifest import Split
@@ -83,7 +83,7 @@ class Normalisation:
     force_std: NDArray[np.float32]
 
     @classmethod
-    def from_info(cls, info: DatasetInfo, source: str = "info.json") -> Normalisation:
+    def from_info(cls, info: DatasetInfo, source: str = INFO_FILE) -> Normalisation:
         """Take ``stats['state']`` and ``stats['force']`` of ``info.json``."""
         try:
             state, force = info.stats["state"], info.stats["force"]
@@ -210,18 +210,16 @@ class SplitRows:
         return len(self.clip)
 
 
-def read_split_rows(root: Path, split: Split | str, info: DatasetInfo | None = None) -> SplitRows:
+def read_split_rows(root: Path, split: Split | str) -> SplitRows:
     """Read a split's small columns (through ``dataset.shards.iter_split_batches``, one row
     group at a time, shards in ``info.json``'s order) and where each row's image lives."""
-    if info is None:
-        load_info(root)
     split = Split(split)
     try:
         paths = split_shard_paths(root, split)
     except DatasetError as exc:
         raise DataError(str(exc)) from exc
     if not paths:
-        raise DataError(f"{root / 'info.json'}: split {split} has no shards")
+        raise DataError(f"{root / INFO_FILE}: split {split} has no shards")
     layout: list[tuple[int, int, int]] = []  # (shard, row group, rows) of non-empty row groups
     for si, path in enumerate(paths):
         try:
@@ -278,7 +276,7 @@ def read_split_rows(root: Path, split: Split | str, info: DatasetInfo | None = N
 def load_info(root: Path) -> DatasetInfo:
     """``root/info.json``, validated; a contract error becomes a :class:`DataError`."""
     try:
-        return load_dataset_info(root / "info.json")
+        return load_dataset_info(root / INFO_FILE)
     except SchemaError as exc:
         raise DataError(str(exc)) from exc
 
@@ -366,10 +364,8 @@ class FrameDataset(Dataset[Sample]):
         self.root = Path(root)
         self.split = Split(split)
         self.info = load_info(self.root)
-        self.norm = normalisation or Normalisation.from_info(
-            self.info, str(self.root / "info.json")
-        )
-        self.rows = read_split_rows(self.root, self.split, self.info)
+        self.norm = normalisation or Normalisation.from_info(self.info, str(self.root / INFO_FILE))
+        self.rows = read_split_rows(self.root, self.split)
         self.image_size = image_size
         self.ablate = Ablation(ablate) if ablate is not None else None
         self.load_images = load_images

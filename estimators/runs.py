@@ -17,12 +17,10 @@ Checkpoints hold only tensors, numbers, strings, lists and dicts, so they load w
 
 from __future__ import annotations
 
-import hashlib
 import platform
 import shutil
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -36,8 +34,11 @@ from torch.utils.data import DataLoader
 from estimators.data import ClipSampler, FrameDataset, Normalisation, SequenceDataset, load_info
 from estimators.errors import CheckpointError, RunDirError
 from estimators.models import ModelConfig, ModelKind, build_model
+from schemas.dataset import INFO_FILE
 from schemas.features import Ablation
+from schemas.files import atomic_path, sha256_file, write_bytes_atomic
 from schemas.manifest import Split
+from schemas.version import software_version
 
 RUN_FORMAT: Literal[1] = 1
 CONFIG_NAME = "config.json"
@@ -122,33 +123,20 @@ class RunPaths:
         return self.root / CHECKPOINT_DIR / LAST_NAME
 
 
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def dataset_ref(root: Path) -> DatasetRef:
     """Hashes that identify a dataset: info.json's sha256 and its shards' listed sha256s."""
     info = load_info(root)
     return DatasetRef(
         root=str(root),
-        info_sha256=sha256_file(root / "info.json"),
+        info_sha256=sha256_file(root / INFO_FILE),
         shard_sha256={s.path: s.sha256 for s in info.shards},
     )
 
 
 def software_versions() -> dict[str, str]:
     """Versions that change a run's numbers."""
-    try:
-        forcekit = metadata.version("forcekit")
-    except metadata.PackageNotFoundError:
-        forcekit = "unknown"
     return {
-        "forcekit": forcekit,
+        "forcekit": software_version(),
         "torch": torch.__version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
@@ -204,9 +192,7 @@ def prepare_run_dir(run_dir: Path, *, resume: bool, force: bool) -> RunPaths:
 
 def write_run_config(paths: RunPaths, config: RunConfig) -> None:
     """Write ``config.json`` (via a temporary file and rename)."""
-    tmp = paths.config.with_suffix(".json.tmp")
-    tmp.write_text(config.model_dump_json(indent=2) + "\n", encoding="utf-8")
-    tmp.replace(paths.config)
+    write_bytes_atomic(paths.config, (config.model_dump_json(indent=2) + "\n").encode("utf-8"))
 
 
 def read_run_config(run_dir: Path) -> RunConfig:
@@ -224,9 +210,8 @@ def read_run_config(run_dir: Path) -> RunConfig:
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     """``torch.save`` via a temporary file and rename, so a crash never leaves half a file."""
-    tmp = path.with_suffix(".pt.tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
