@@ -24,21 +24,12 @@ from acquisition.writer import SessionWriter, partial_path, software_version
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
+from schemas.split_rules import PAPER_RULES
 
-#: How many clips of each condition the paper preset writes (what the paper manifest needs).
-PAPER_PRESET: tuple[tuple[Configuration, Material, Tool, int], ...] = (
-    (Configuration.C, Material.M1, Tool.T1, 8),
-    (Configuration.L2, Material.M1, Tool.T1, 8),
-    (Configuration.R2, Material.M1, Tool.T1, 8),
-    (Configuration.Z2, Material.M1, Tool.T1, 4),
-    (Configuration.L1, Material.M1, Tool.T1, 2),
-    (Configuration.L3, Material.M1, Tool.T1, 2),
-    (Configuration.R1, Material.M1, Tool.T1, 2),
-    (Configuration.R3, Material.M1, Tool.T1, 2),
-    (Configuration.C, Material.M2, Tool.T1, 2),
-    (Configuration.C, Material.M1, Tool.T2, 2),
-    (Configuration.Z1, Material.M1, Tool.T1, 1),
-    (Configuration.Z3, Material.M1, Tool.T1, 1),
+#: How many clips of each condition the paper preset writes: exactly what the paper split rules
+#: take, so ``acq manifest --preset paper`` uses every simulated clip.
+PAPER_PRESET: tuple[tuple[Configuration, Material, Tool, int], ...] = tuple(
+    (c, m, t, n) for (c, m, t), n in PAPER_RULES.clip_counts().items()
 )
 
 PRESETS = ("one", "paper")

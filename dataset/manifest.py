@@ -1,6 +1,6 @@
 """Building a split manifest (contract 3) from a folder of sessions and a preset or rules.
 
-Rules, as a TOML or JSON file (the ``paper`` preset in ``dataset.presets`` has the same shape)::
+Rules, as a TOML or JSON file (the ``paper`` preset in ``schemas.split_rules`` has the same shape)::
 
     [[splits.train]]
     configurations = ["C", "L2", "R2"]   # or configuration = "C"; omitted: any configuration
@@ -33,17 +33,9 @@ import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
-from pydantic import (
-    AliasChoices,
-    BaseModel,
-    BeforeValidator,
-    ConfigDict,
-    Field,
-    ValidationError,
-    model_validator,
-)
+from pydantic import ValidationError
 
 from dataset.errors import (
     DuplicateClipError,
@@ -52,82 +44,12 @@ from dataset.errors import (
     OutsideRootError,
     RulesError,
 )
-from dataset.presets import PRESETS
 from dataset.reader import SessionReader
-from schemas.conditions import ClipName, Configuration, Material, Tool
-from schemas.manifest import ManifestSource, Split, SplitManifest, Trim
+from schemas.conditions import ClipName, Configuration
+from schemas.manifest import ManifestSource, Split, SplitManifest
+from schemas.split_rules import SPLIT_PRESETS, SplitRules, split_preset
 
 _HASH_BLOCK_BYTES = 1 << 20
-
-
-def _as_list(value: Any) -> Any:
-    if isinstance(value, str):
-        return [value]
-    return value
-
-
-class ClipRule(BaseModel):
-    """One rule of a split: which clips, and how many of each configuration."""
-
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
-
-    configurations: Annotated[list[Configuration] | None, BeforeValidator(_as_list)] = Field(
-        default=None, validation_alias=AliasChoices("configurations", "configuration")
-    )
-    materials: Annotated[list[Material] | None, BeforeValidator(_as_list)] = Field(
-        default=None, validation_alias=AliasChoices("materials", "material")
-    )
-    tools: Annotated[list[Tool] | None, BeforeValidator(_as_list)] = Field(
-        default=None, validation_alias=AliasChoices("tools", "tool")
-    )
-    count: Annotated[int, Field(gt=0)] | None = None
-    clips: Annotated[list[str] | None, BeforeValidator(_as_list)] = None
-
-    @model_validator(mode="after")
-    def _clips_alone(self) -> ClipRule:
-        if self.clips is not None:
-            if any(v is not None for v in (self.configurations, self.materials, self.tools)):
-                raise ValueError("a rule names clips or selects by metadata, not both")
-            if self.count is not None:
-                raise ValueError("a rule that names clips takes no count")
-            for name in self.clips:
-                ClipName.parse(name)
-        return self
-
-    def matches(self, clip: ClipName) -> bool:
-        """Whether ``clip``'s material and tool (and configuration) fit this rule."""
-        return (
-            (self.configurations is None or clip.configuration in self.configurations)
-            and (self.materials is None or clip.material in self.materials)
-            and (self.tools is None or clip.tool in self.tools)
-        )
-
-    def describe(self) -> str:
-        """The rule in words, for error messages."""
-        if self.clips is not None:
-            return "clips " + ", ".join(self.clips)
-
-        def part(label: str, values: Sequence[object] | None) -> str:
-            return f"{label} {'/'.join(str(v) for v in values) if values else 'any'}"
-
-        each = "all" if self.count is None else f"{self.count} each"
-        return ", ".join(
-            [
-                part("configuration", self.configurations),
-                part("material", self.materials),
-                part("tool", self.tools),
-                each,
-            ]
-        )
-
-
-class SplitRules(BaseModel):
-    """A whole rules file: rules per split, trims per split."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    splits: dict[Split, list[ClipRule]]
-    trims: dict[Split, Trim] = Field(default_factory=dict)
 
 
 def load_rules(path: Path) -> SplitRules:
@@ -147,11 +69,11 @@ def load_rules(path: Path) -> SplitRules:
 
 
 def preset_rules(name: str) -> SplitRules:
-    """The rules of a named preset (``paper``)."""
-    data = PRESETS.get(name)
-    if data is None:
-        raise RulesError(f"preset {name!r}: unknown (known: {', '.join(sorted(PRESETS))})")
-    return _validate_rules(data, f"preset {name}")
+    """A copy of the rules of a named preset (``paper``, in ``schemas.split_rules``)."""
+    if name not in SPLIT_PRESETS:
+        known = ", ".join(sorted(SPLIT_PRESETS))
+        raise RulesError(f"preset {name!r}: unknown (known: {known})")
+    return split_preset(name)
 
 
 def _validate_rules(data: Any, where: str) -> SplitRules:

@@ -11,6 +11,7 @@ from mcap.reader import make_reader
 from acquisition.errors import SessionExistsError
 from acquisition.sim import simulate_clip
 from acquisition.simulate import PAPER_PRESET, plan_jobs, preset_clips, write_simulated_session
+from dataset.manifest import SessionEntry, assign_splits, preset_rules
 from schemas import topics
 from schemas.conditions import ClipName, Configuration
 from schemas.messages import MESSAGE_TYPES
@@ -95,6 +96,25 @@ def test_paper_preset_has_the_42_clips_the_manifest_needs() -> None:
     ]
     assert len(by_config) == 8
     assert sum(c.condition == "unseen_tool" for c in clips) == 2
+
+
+def test_paper_preset_clips_are_exactly_what_the_paper_split_takes() -> None:
+    """Every simulated paper clip lands in a split of the paper manifest, and none is missing."""
+    entries = [
+        SessionEntry(
+            clip=c,
+            path=Path(f"{c.name}.mcap"),
+            relative_path=f"{c.name}.mcap",
+            sha256="0" * 64,
+            duration_s=1.0,
+            operator="",
+        )
+        for c in preset_clips("paper")
+    ]
+    chosen = assign_splits(entries, preset_rules("paper"))
+    assert sorted(e.clip.name for split in chosen.values() for e in split) == sorted(
+        e.clip.name for e in entries
+    )
 
 
 def test_plan_refuses_to_overwrite(tmp_path: Path, session: Path) -> None:
