@@ -1,18 +1,21 @@
-"""The ``acq`` application: one typer app; each stage's commands live in their own module."""
+"""The ``acq`` application: one typer app; each command lives in ``cli/commands/NAME.py``."""
 
 from __future__ import annotations
 
 import typer
 
-from cli import (
-    curate_cmd,
-    dataset_cmd,
-    demo_cmd,
-    inspect_cmd,
-    record_cmd,
-    score_cmd,
-    simulate_cmd,
-    train_cmd,
+from cli.commands import (
+    bench,
+    curate,
+    demo,
+    explain,
+    inspect,
+    manifest,
+    record,
+    score,
+    simulate,
+    train,
+    verify,
 )
 
 app = typer.Typer(
@@ -23,15 +26,19 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+#: In the order ``acq --help`` lists them: the stages of the study, first to last.
 for module in (
-    simulate_cmd,
-    inspect_cmd,
-    record_cmd,
-    dataset_cmd,
-    curate_cmd,
-    train_cmd,
-    score_cmd,
-    demo_cmd,
+    simulate,
+    inspect,
+    record,
+    manifest,
+    verify,
+    curate,
+    train,
+    score,
+    explain,
+    bench,
+    demo,
 ):
     module.register(app)
 

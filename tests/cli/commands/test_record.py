@@ -9,7 +9,7 @@ import typer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from cli import record_cmd
+from cli.commands import record
 from schemas import topics
 
 runner = CliRunner()
@@ -17,7 +17,7 @@ runner = CliRunner()
 
 def app() -> typer.Typer:
     a = typer.Typer()
-    record_cmd.register(a)
+    record.register(a)
     return a
 
 

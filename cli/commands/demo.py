@@ -113,11 +113,11 @@ def demo(
 ) -> None:
     """Run the whole study end to end on the simulated rig and write a one-page report.
 
-    Live recording through the drivers and fakes, 42 simulated clips, manifest, curation,
-    verification, training S, V, V+S and the RNN, scoring with the physics baseline and the
-    dVRK's estimate, and the online loop rate. Every step's output stays in --out; running the
-    demo again with the same --out reuses the steps that finished. Default: at most 15 minutes
-    on a 2-core CPU.
+    Live recording through the drivers and fakes, the paper preset's simulated clips,
+    manifest, curation, verification, training S, V, V+S and the RNN, scoring with the physics
+    baseline and the dVRK's estimate, and the online loop rate. Every step's output stays in
+    --out; running the demo again with the same --out reuses the steps that finished. Default:
+    at most 15 minutes on a 2-core CPU.
 
     Example: acq demo --out demo/ --quick
     """

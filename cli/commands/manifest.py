@@ -1,4 +1,4 @@
-"""``acq manifest`` (sessions → split manifest) and ``acq verify`` (check a curated dataset)."""
+"""``acq manifest``: a folder of sessions → the split manifest (contract 3), by preset or rules."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.errors import EXIT_DATASET, domain_errors, fail
+from cli.errors import domain_errors, fail
 from schemas.manifest import SplitManifest
 
 
@@ -96,37 +96,6 @@ def _print_counts(manifest_: SplitManifest, unused: list[str], out: Path) -> Non
     )
 
 
-def verify(
-    dataset_dir: Annotated[Path, typer.Argument(help="A curated dataset folder (info.json).")],
-    no_hash: Annotated[
-        bool, typer.Option("--no-hash", help="Skip the shards' sha256 (faster).")
-    ] = False,
-) -> None:
-    """Check every shard against info.json (exists, size, sha256, rows, schema, HF metadata),
-    the manifest beside it, and that nothing unlisted or half-written lies under data/.
-
-    Exits 4 and prints every problem (file: what is wrong) if any.
-
-    Example: acq verify dataset/
-    """
-    from dataset.verify import verify_dataset
-
-    with domain_errors():
-        report = verify_dataset(dataset_dir, hash_files=not no_hash)
-    if not report.ok:
-        for problem in report.problems:
-            print(f"error: {dataset_dir / problem.path}: {problem.message}", file=sys.stderr)
-        print(f"{len(report.problems)} problem(s) in {dataset_dir}", file=sys.stderr)
-        raise typer.Exit(EXIT_DATASET)
-    Console().print(
-        f"{dataset_dir}: ok ({report.shards_checked} shards, {report.rows_checked} rows)"
-    )
-
-
 def register(app: typer.Typer) -> None:
-    """Add ``manifest`` and ``verify`` to ``app``."""
+    """Add ``manifest`` to ``app``."""
     app.command("manifest")(manifest)
-    app.command(
-        "verify",
-        short_help="Check every shard of a dataset against its info.json and say what is wrong.",
-    )(verify)

@@ -1,4 +1,4 @@
-"""`acq demo --quick` end to end: every real step as a subprocess, then a rerun reusing all."""
+"""``acq demo`` through the CLI: bad options, a failing step, and ``--quick`` end to end."""
 
 from __future__ import annotations
 
@@ -10,8 +10,24 @@ from typer.testing import CliRunner
 
 from cli import demo
 from cli.app import app
+from cli.demo import runner as demo_runner
+from tests.cli.demo.fakes import FakeRunner
 
 WIDE = {"COLUMNS": "200"}
+
+
+def test_demo_command_rejects_full_on_cpu(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--full"])
+    assert result.exit_code == 2
+    assert "--device cuda" in result.output
+
+
+def test_demo_command_failure_prints_tail(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(demo_runner, "subprocess_runner", FakeRunner(fail_step="simulate"))
+    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--quick"])
+    assert result.exit_code == 3, result.output
+    assert "step simulate failed" in result.output
+    assert "simulate line 39" in result.output
 
 
 @pytest.mark.slow

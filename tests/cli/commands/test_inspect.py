@@ -1,3 +1,5 @@
+"""``acq inspect`` through the CLI."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,20 +9,8 @@ from typer.testing import CliRunner
 
 from cli.app import app
 
-FIXTURES = Path(__file__).parents[1] / "fixtures" / "sessions"
+FIXTURES = Path(__file__).parents[2] / "fixtures" / "sessions"
 WIDE = {"COLUMNS": "200"}
-
-
-def test_simulate_writes_and_refuses_to_overwrite(tmp_path: Path) -> None:
-    runner = CliRunner()
-    out = tmp_path / "sessions"
-    args = ["simulate", "--out", str(out), "--clip-seconds", "1", "--size", "64x36"]
-    result = runner.invoke(app, [*args, "--clip", "L3_M1_T1_04", "--clip", "Z1_M1_T1_02"])
-    assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in out.iterdir()) == ["L3_M1_T1_04.mcap", "Z1_M1_T1_02.mcap"]
-    again = runner.invoke(app, [*args, "--clip", "Z1_M1_T1_02"])
-    assert again.exit_code == 3
-    assert "not overwriting" in again.output
 
 
 def test_inspect_a_recorded_session(tmp_path: Path) -> None:
@@ -57,9 +47,3 @@ def test_inspect_refuses_a_foreign_file(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["inspect", str(foreign)])
     assert result.exit_code == 4
     assert "notes.mcap" in result.output
-
-
-def test_simulate_refuses_a_bad_size(tmp_path: Path) -> None:
-    result = CliRunner().invoke(app, ["simulate", "--out", str(tmp_path), "--size", "big"])
-    assert result.exit_code == 2
-    assert "WIDTHxHEIGHT" in result.output

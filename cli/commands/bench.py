@@ -1,4 +1,4 @@
-"""``acq score``, ``acq explain`` and ``acq bench loop-rate``: judging trained estimators."""
+"""``acq bench``: benchmarks of the estimators (figures, not pass/fail), such as ``loop-rate``."""
 
 from __future__ import annotations
 
@@ -19,97 +19,6 @@ bench_app = typer.Typer(
     help="Benchmarks of the estimators (figures, not pass/fail).",
     no_args_is_help=True,
 )
-
-
-def score(
-    dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset dir (acq curate).")],
-    runs: Annotated[
-        list[Path] | None,
-        typer.Argument(
-            metavar="RUN", help="Run directories (acq train, or a physics run: physics.json)."
-        ),
-    ] = None,
-    physics: Annotated[
-        bool,
-        typer.Option("--physics", help="Fit the physics baseline on train and add its row."),
-    ] = False,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Write table.md/csv, scores.json, PNGs here.")
-    ] = None,
-    batch_size: Annotated[int, typer.Option(help="Inference batch size.")] = 64,
-    device: Annotated[
-        str | None, typer.Option(help="cpu or cuda (default: cuda when available).")
-    ] = None,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG figures.")] = False,
-) -> None:
-    """RMSE per condition on the test splits, in the study's Table I layout.
-
-    RMSE per axis per clip, averaged per condition; the table shows the mean over fx fy fz.
-    Test clips lose their first 80 and last 10 frames unless curation trimmed them already.
-    The dVRK's own estimate is always a row.
-
-    Example: acq score --dataset dataset/ runs/s runs/vs runs/rnn --physics --out scores/
-    """
-    if batch_size <= 0:
-        raise fail(f"--batch-size must be positive, got {batch_size}")
-    for run in runs or []:
-        if not run.is_dir():
-            raise fail(f"run directory {run} does not exist")
-    from estimators.score import rich_table, score_dataset
-
-    status = Console(stderr=True).status("scoring the test splits …")
-    with domain_errors(), status:
-        report = score_dataset(
-            dataset,
-            list(runs or []),
-            out,
-            physics=physics,
-            batch_size=batch_size,
-            plots=not no_plots,
-            device=device,
-        )
-    console = Console()
-    if console.width < 160:
-        console = Console(width=160)
-    console.print(rich_table(report.scores))
-    for name, path in report.files.items():
-        console.print(f"{name}: {path}")
-
-
-def explain(
-    run: Annotated[Path, typer.Argument(help="A V or V+S run directory.")],
-    dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset dir (acq curate).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the heatmap PNGs.")],
-    frames: Annotated[int, typer.Option(help="Frames spread evenly over the split.")] = 4,
-    clip: Annotated[str | None, typer.Option(help="Explain this clip's frame instead.")] = None,
-    frame_index: Annotated[
-        int | None, typer.Option("--frame-index", help="Frame of --clip to explain.")
-    ] = None,
-    split: Annotated[str, typer.Option(help="Split to take frames from.")] = "test_seen",
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
-) -> None:
-    """Grad-CAM heatmaps of the last residual stage (layer4) for fx, fy and fz.
-
-    Example: acq explain runs/vs --dataset dataset/ --frames 6 --out cam/
-    """
-    if frames <= 0:
-        raise fail(f"--frames must be positive, got {frames}")
-    from estimators.explain import explain_run
-
-    with domain_errors():
-        results = explain_run(
-            run,
-            dataset,
-            out,
-            split=split,
-            frames=frames,
-            clip=clip,
-            frame_index=frame_index,
-            device=device,
-        )
-    console = Console()
-    for r in results:
-        console.print(f"{r.clip} frame {r.frame_index}: {', '.join(str(p) for p in r.files)}")
 
 
 def loop_rate(
@@ -204,7 +113,5 @@ bench_app.command("loop-rate")(loop_rate)
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``score``, ``explain`` and the ``bench`` group to ``app``."""
-    app.command("score")(score)
-    app.command("explain")(explain)
+    """Add the ``bench`` group to ``app``."""
     app.add_typer(bench_app, name="bench")
