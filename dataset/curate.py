@@ -29,6 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dataset.align import ClockFit, ClockFitError, fit_clock, refine_offset_s
+from dataset.card import write_dataset_card
 from dataset.errors import DatasetError
 from dataset.features import assemble_state, flatten_jacobian, joints_with_jaw
 from dataset.images import ImagePlan, process_frame
@@ -849,6 +850,7 @@ def curate_dataset(
         },
     )
     _write_bytes_atomic(out_dir / MANIFEST_FILE, manifest_path.read_bytes())
+    write_dataset_card(out_dir, info, manifest)
     _write_bytes_atomic(out_dir / INFO_FILE, (info.model_dump_json(indent=2) + "\n").encode())
     shutil.rmtree(work_dir)
     emit(CurationEvent("done", done=sum(s.rows for s in all_s), total=len(jobs)))
