@@ -8,6 +8,7 @@ from cli import (
     curate_cmd,
     dataset_cmd,
     demo_cmd,
+    export_cmd,
     inspect_cmd,
     record_cmd,
     score_cmd,
@@ -31,6 +32,7 @@ for module in (
     curate_cmd,
     train_cmd,
     score_cmd,
+    export_cmd,
     demo_cmd,
 ):
     module.register(app)
