@@ -11,6 +11,7 @@ from cli import (
     export_cmd,
     inspect_cmd,
     record_cmd,
+    report_cmd,
     score_cmd,
     simulate_cmd,
     train_cmd,
@@ -33,6 +34,7 @@ for module in (
     train_cmd,
     score_cmd,
     export_cmd,
+    report_cmd,
     demo_cmd,
 ):
     module.register(app)
