@@ -15,6 +15,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
@@ -37,6 +38,8 @@ F64 = npt.NDArray[np.float64]
 
 #: Where each clip's frames are taken (fractions of its length).
 FRAME_FRACTIONS = (0.2, 0.5, 0.8)
+#: Width of each frame on the page, px (three per condition, two conditions to a row).
+FRAME_WIDTH_PX = 184
 #: The state channel drawn beside the force: the insertion joint (m, shown in mm).
 TRACE_STATE = "q3"
 _FLAG_NAMES: tuple[tuple[str, int], ...] = (
@@ -191,7 +194,16 @@ def _curated_frames(root: Path, info: DatasetInfo, src: SourceInfo) -> list[tupl
         for f in FRAME_FRACTIONS:
             i = min(len(frames) - 1, round(f * (len(frames) - 1)))
             if i >= 0:
-                out.append((images[i]["bytes"], f"{src.clip.name} frame {frames[i]} (curated)"))
+                bgr = cv2.imdecode(np.frombuffer(images[i]["bytes"], np.uint8), cv2.IMREAD_COLOR)
+                if bgr is None:
+                    continue
+                rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+                out.append(
+                    (
+                        figures.frame_with_box(rgb, None, width_px=FRAME_WIDTH_PX),
+                        f"frame {frames[i]} (curated)",
+                    )
+                )
         break
     return out
 
@@ -207,6 +219,7 @@ def _frames_section(
     for src in info.sources:
         first.setdefault(str(src.clip.condition), src)
     missing: list[str] = []
+    groups: list[tuple[str, list[tuple[bytes, str]]]] = []
     for condition in _conditions(info):
         src = first[condition]
         rel = paths.get(src.clip.name, src.path)
@@ -223,8 +236,8 @@ def _frames_section(
                     box = info.parameters.crop or src.crop_box or session.rig.tissue_crop_box
                 items = [
                     (
-                        figures.frame_with_box(fr.rgb, box),
-                        f"{condition}: {src.clip.name} at {fr.time_s:.1f} s",
+                        figures.frame_with_box(fr.rgb, box, width_px=FRAME_WIDTH_PX),
+                        f"at {fr.time_s:.1f} s",
                     )
                     for fr in frames
                 ]
@@ -232,7 +245,8 @@ def _frames_section(
             missing.append(src.clip.name)
         if not items:
             items = _curated_frames(root, info, src)
-        sec.images(items)
+        groups.append((f"{condition}: {src.clip.name}", items))
+    sec.image_groups(groups)
     if missing:
         sec.text(
             "Sessions not found for "

@@ -42,6 +42,9 @@ figure img { max-width: 100%; border: 1px solid #eee; }
 figcaption { color: #555; font-size: 0.85em; }
 .frames { display: flex; flex-wrap: wrap; gap: 10px; }
 .frames figure { margin: 0; }
+.frames .group { padding-right: 14px; }
+.frames .row { display: flex; gap: 4px; }
+.frames .gtitle { font-size: 0.85em; font-weight: 600; }
 .note { color: #8a5a00; }
 """
 
@@ -116,6 +119,23 @@ class Section:
             for png, cap in items
         ]
         self.parts.append('<div class="frames">' + "".join(cells) + "</div>")
+
+    def image_groups(self, groups: Iterable[tuple[str, Sequence[tuple[bytes, str]]]]) -> None:
+        """Titled groups of small inline PNGs (e.g. the frames of one condition) that wrap as
+        units."""
+        out = ['<div class="frames">']
+        for title, items in groups:
+            out.append(
+                f'<div class="group"><div class="gtitle">{esc(title)}</div><div class="row">'
+            )
+            out += [
+                f'<figure><img src="{png_uri(png)}" alt="{esc(title)} {esc(cap)}">'
+                f"<figcaption>{esc(cap)}</figcaption></figure>"
+                for png, cap in items
+            ]
+            out.append("</div></div>")
+        out.append("</div>")
+        self.parts.append("".join(out))
 
     def table(
         self,
