@@ -67,10 +67,13 @@ def onnx(
             tolerance_n=tolerance,
             overwrite=force,
         )
-    shapes = ", ".join(f"{n} {tuple(s)}" for n, s in result.inputs.items())
+    shapes = ", ".join(
+        f"{n} ({', '.join(str(d) for d in shape)})" for n, shape in result.inputs.items()
+    )
     console = Console()
-    console.print(f"{result.path}: {result.kind} estimator, {result.size_bytes} bytes")
-    console.print(f"inputs: {shapes}; output: force_n ('batch', 3) N")
+    console.print(f"{result.path}: {result.kind} estimator, {result.size_bytes / 1e6:.1f} MB")
+    console.print(f"inputs: {shapes}")
+    console.print("output: force_n (batch, 3), N, sensor frame")
     console.print(
         f"max |torch - onnx| = {result.max_abs_diff_n:.3g} N over {result.rows_checked} rows "
         f"of {result.split}"
