@@ -19,6 +19,8 @@ EXPECTED = {
     "score",
     "explain",
     "bench",
+    "export",
+    "report",
     "demo",
 }
 
@@ -35,7 +37,7 @@ def test_help_lists_every_command_with_a_purpose() -> None:
 
 def test_every_command_has_help_with_an_example() -> None:
     runner = CliRunner()
-    for name in EXPECTED - {"bench"}:
+    for name in EXPECTED - {"bench", "export"}:  # groups: their commands carry the examples
         result = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"})
         assert result.exit_code == 0, name
         assert "Example" in result.output, name
