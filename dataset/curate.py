@@ -23,6 +23,7 @@ import numpy.typing as npt
 import pyarrow as pa
 
 from dataset.align import align_clip
+from dataset.card import write_dataset_card
 from dataset.errors import CurationError, OutputExistsError
 from dataset.executor import ClipProgress, JobBackend, run_jobs
 from dataset.images import ImagePlan, process_frame
@@ -350,6 +351,7 @@ def curate_dataset(
         },
     )
     write_bytes_atomic(out_dir / MANIFEST_FILE, manifest_path.read_bytes())
+    write_dataset_card(out_dir, info, manifest)
     write_bytes_atomic(out_dir / INFO_FILE, (info.model_dump_json(indent=2) + "\n").encode())
     shutil.rmtree(work_dir)
     emit(CurationEvent("done", done=sum(s.rows for s in all_s), total=len(jobs)))
