@@ -26,9 +26,16 @@ from dataset.errors import DatasetError
 from dataset.report import figures
 from dataset.report.html import Page, ReportError, count_colour
 from dataset.report.sessions import session_frames
-from dataset.shards import INFO_FILE, MANIFEST_FILE, read_split
+from dataset.shards import read_split
 from schemas.conditions import Condition
-from schemas.dataset import DatasetInfo, QualityFlag, SourceInfo, load_dataset_info
+from schemas.dataset import (
+    INFO_FILE,
+    MANIFEST_FILE,
+    DatasetInfo,
+    QualityFlag,
+    SourceInfo,
+    load_dataset_info,
+)
 from schemas.errors import SchemaError
 from schemas.features import STATE_FEATURES
 from schemas.manifest import Split, SplitManifest, load_manifest
