@@ -35,7 +35,7 @@ from types import FrameType
 from typing import Any
 
 from acquisition.clock import HostClock
-from acquisition.drivers.base import Driver, Frame, Sample, driver_class
+from acquisition.drivers.base import AnyDriver, Frame, Sample, driver_class
 from acquisition.encoding import ImageEncoding, encode_image
 from acquisition.errors import AcquisitionError, SessionExistsError, SessionWriteError
 from acquisition.writer import SessionWriter, partial_path, software_version
@@ -59,21 +59,25 @@ ROLES: tuple[str, ...] = ("force_sensor", "psm", "camera")
 
 
 def load_builtin_drivers() -> None:
-    """Import the driver modules so they register themselves (netft, netcan, dvrk, opencv,
-    sim)."""
+    """Import the driver package so every driver registers itself (netft, netcan, dvrk, opencv,
+    sim). A driver module that fails to import raises: a missing driver is an error here, not
+    a rig configuration that later names an unknown driver."""
     import importlib
 
-    for module in (
-        "acquisition.drivers.netft",
-        "acquisition.drivers.netcan",
-        "acquisition.drivers.dvrk",
-        "acquisition.drivers.camera",
-        "acquisition.fakes.camera",
-    ):
-        try:
-            importlib.import_module(module)
-        except ImportError:
-            continue
+    importlib.import_module("acquisition.drivers")
+
+
+def session_path(out_dir: Path, clip: ClipName) -> Path:
+    """Where the session of ``clip`` goes in ``out_dir``: ``OUT/CLIP.mcap``."""
+    return Path(out_dir) / f"{clip.name}.mcap"
+
+
+def ensure_no_session(path: Path) -> None:
+    """Raise ``SessionExistsError`` if ``path`` or its ``.partial`` file exists (never
+    overwrite a session); the one check, made before any device or fake is started."""
+    for p in (path, partial_path(path)):
+        if p.exists():
+            raise SessionExistsError(f"{p}: a session file is already there; not overwriting")
 
 
 def device_latencies(rig: RigConfig, truth: SimulationTruth | None) -> dict[str, float]:
@@ -117,7 +121,7 @@ class _Stream:
     """The recorder's view of one device."""
 
     role: str
-    driver: Driver
+    driver: AnyDriver
     silence_s: float
     overflow: int = 0
     """Samples or frames the recorder itself dropped (queue full)."""
@@ -150,16 +154,6 @@ class RecordingResult:
     """Silences, resumptions, drops and errors, in order, with their elapsed time."""
 
 
-def _silence_threshold_s(settings: Any) -> float:
-    value = getattr(settings, "silence_timeout_s", None)
-    if isinstance(value, int | float) and value > 0:
-        return float(value)
-    rate = getattr(settings, "rate_hz", None)
-    if isinstance(rate, int | float) and rate > 0:
-        return max(0.5, 5.0 / float(rate))
-    return 0.5
-
-
 class Recorder:
     """One session: start, run until stopped, finish. ``record_session`` wraps it.
 
@@ -170,7 +164,7 @@ class Recorder:
         self,
         path: Path,
         info: SessionInfo,
-        drivers: Mapping[str, Driver],
+        drivers: Mapping[str, AnyDriver],
         clock: HostClock,
         *,
         encoding: ImageEncoding = "png",
@@ -199,7 +193,7 @@ class Recorder:
             lambda p, i, span: SessionWriter(p, i, chunk_span_s=span)
         )
         self.streams = {
-            role: _Stream(role, drv, _silence_threshold_s(drv.settings))
+            role: _Stream(role, drv, drv.settings.silence_timeout_s)
             for role, drv in drivers.items()
         }
         self._inbox: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
@@ -234,10 +228,8 @@ class Recorder:
     def start(self) -> None:
         """Open every device (refusing to start if one does not answer), create the session
         file and start the threads."""
-        for p in (self.path, partial_path(self.path)):
-            if p.exists():
-                raise SessionExistsError(f"{p}: a session file is already there; not overwriting")
-        opened: list[Driver] = []
+        ensure_no_session(self.path)
+        opened: list[AnyDriver] = []
         try:
             for stream in self.streams.values():
                 stream.driver.open()
@@ -593,7 +585,7 @@ def stop_on_signals(stop: threading.Event) -> Iterator[None]:
             signal.signal(sig, old)
 
 
-def make_drivers(rig: RigConfig, clock: HostClock) -> dict[str, Driver]:
+def make_drivers(rig: RigConfig, clock: HostClock) -> dict[str, AnyDriver]:
     """The rig's three drivers, by role, from the registry (not yet opened)."""
     load_builtin_drivers()
     return {
@@ -616,13 +608,13 @@ def record_session(
     simulated: bool = False,
     simulation_truth: SimulationTruth | None = None,
     encoding: ImageEncoding | None = None,
-    drivers: Mapping[str, Driver] | None = None,
+    drivers: Mapping[str, AnyDriver] | None = None,
     clock: HostClock | None = None,
     on_tick: Callable[[Recorder], None] | None = None,
     stop: threading.Event | None = None,
     handle_signals: bool = True,
     writer_factory: Callable[[Path, SessionInfo, float], SessionWriter] | None = None,
-    extra_streams: Mapping[str, Driver] | None = None,
+    extra_streams: Mapping[str, AnyDriver] | None = None,
 ) -> RecordingResult:
     """Record one session of ``clip`` into ``out_dir/CLIP.mcap`` until ``duration_s`` passes,
     ``stop`` is set, SIGTERM or Ctrl-C.
@@ -633,10 +625,8 @@ def record_session(
     ``extra_streams`` are recorded beside the rig's devices (a simulated rig's contact truth).
     """
     clock = clock or HostClock()
-    path = Path(out_dir) / f"{clip.name}.mcap"
-    for p in (path, partial_path(path)):
-        if p.exists():
-            raise SessionExistsError(f"{p}: a session file is already there; not overwriting")
+    path = session_path(out_dir, clip)
+    ensure_no_session(path)
     if drivers is None:
         drivers = make_drivers(rig, clock)
     if extra_streams:

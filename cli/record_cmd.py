@@ -6,13 +6,16 @@ import threading
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.live import Live
 
 from cli.errors import domain_errors, fail
+
+if TYPE_CHECKING:
+    from acquisition.fakes.faults import FaultPlan
 
 err_console = Console(stderr=True)
 
@@ -44,7 +47,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def _fault_plan(
     silence: list[str], garbage_hz: float, wrong_header_hz: float, truncate_p: float, dup_p: float
-) -> object:
+) -> FaultPlan:
     from acquisition.fakes.faults import FaultPlan, FaultWindow
 
     windows = []
@@ -92,9 +95,8 @@ def record(
     """
     from acquisition.clock import HostClock
     from acquisition.display import render_status
-    from acquisition.drivers.base import Driver
-    from acquisition.errors import SessionExistsError
-    from acquisition.recorder import Recorder, record_session
+    from acquisition.drivers.base import AnyDriver
+    from acquisition.recorder import Recorder, ensure_no_session, record_session, session_path
     from schemas.conditions import ClipName
     from schemas.rig import RigConfig, load_rig_config
     from schemas.session import RigGeometry, SimulationTruth
@@ -122,7 +124,7 @@ def record(
             geometry: RigGeometry | None = None,
             truth: SimulationTruth | None = None,
             clock: HostClock | None = None,
-            extra: dict[str, Driver] | None = None,
+            extra: dict[str, AnyDriver] | None = None,
         ) -> None:
             nonlocal live
             live = None if quiet else Live(console=err_console, refresh_per_second=4)
@@ -158,38 +160,22 @@ def record(
                     f"dropped {s.dropped}"
                 )
 
-        target = out / f"{clip_name.name}.mcap"
-        for existing in (target, target.with_name(target.name + ".partial")):
-            if existing.exists():  # before starting any fake
-                raise SessionExistsError(f"{existing}: a session file is already there")
+        ensure_no_session(session_path(out, clip_name))  # before starting any fake
         if simulated:
             from acquisition.fakes.rig import SimulatedRig
 
-            width, height = _size(size)
-            camera = rig_config.camera.model_copy(
-                update={
-                    "driver": "sim",
-                    "source": str(rig_config.camera.source)
-                    if rig_config.camera.driver == "sim"
-                    else "simulated-rig",
-                    "width": width,
-                    "height": height,
-                }
-            )
-            rig_config = rig_config.model_copy(update={"camera": camera})
-            clip_s = min(duration, 120.0) if duration is not None else 120.0
-            with SimulatedRig(
+            simulated_rig = SimulatedRig.for_recording(
                 clip_name,
                 seed,
                 rig_config,
-                (width, height),
-                clip_seconds=max(clip_s, 1.0),
+                _size(size),
+                duration_s=duration,
                 free_ports=rig is None,
-                fakes_process=True,
-            ) as sim:
+            )
+            with simulated_rig as sim:
                 clock = HostClock()
-                contact: dict[str, Driver] = {"simulation": sim.truth_stream(clock)}
-                run(sim.rig_config, sim.clip.geometry, sim.truth, clock, contact)
+                extra = sim.recording_streams(clock)
+                run(sim.rig_config, sim.clip.geometry, sim.truth, clock, extra)
         else:
             run(rig_config)
 
@@ -234,8 +220,8 @@ def fake(
 
     Example: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it)
     """
+    from acquisition.fakes.base import DeviceFake
     from acquisition.fakes.dvrk import DvrkFake
-    from acquisition.fakes.faults import FaultPlan
     from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
     from acquisition.sim import simulate_clip
     from schemas.conditions import ClipName
@@ -243,8 +229,6 @@ def fake(
 
     with domain_errors():
         plan = _fault_plan(silence or [], garbage_hz, wrong_header_hz, truncate_p, duplicate_p)
-        if not isinstance(plan, FaultPlan):
-            raise TypeError("fault plan")
         clip_name = ClipName.parse(clip)
         config = load_rig_config(rig) if rig is not None else None
         print(f"simulating {clip_name.name} ({clip_seconds:g} s, seed {seed}) ...")
@@ -254,7 +238,7 @@ def fake(
             dest = port or (config.psm.port if config else 48051)
             target = host if config is None else config.psm.bind_host
             target = "127.0.0.1" if target in ("0.0.0.0", "") else target
-            running: object = DvrkFake(sim, host=target, port=dest, faults=plan)
+            running: DeviceFake = DvrkFake(sim, host=target, port=dest, faults=plan)
             what = f"dVRK streamer fake sending to udp://{target}:{dest} at 200 Hz"
         elif device is FakeDevice.netft:
             fs = config.force_sensor if config else None
@@ -283,7 +267,7 @@ def fake(
                 wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
             )
             what = f"Net CANbus fake on {interface}/{channel}"
-        with running:  # type: ignore[attr-defined]
+        with running:
             if isinstance(running, FakeNetFT):
                 what = (
                     f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "

@@ -76,6 +76,11 @@ class NetCANSettings(_Settings):
     rate_hz: Annotated[float, Field(gt=0, le=2000)] = 1000.0
     timeout_s: Annotated[float, Field(gt=0)] = 0.05
 
+    @property
+    def silence_timeout_s(self) -> float:
+        """Seconds without a reply before the board counts as silent: five polls, ≥ 0.5 s."""
+        return max(0.5, 5.0 / self.rate_hz)
+
 
 class DvrkSettings(_Settings):
     """The dVRK's sawSocketStreamer: JSON datagrams over UDP, one per CRTK command per period."""
@@ -104,6 +109,11 @@ class CameraSettings(_Settings):
     )
     png_level: Annotated[int, Field(ge=0, le=9)] = 1
     jpeg_quality: Annotated[int, Field(ge=1, le=100)] = 95
+
+    @property
+    def silence_timeout_s(self) -> float:
+        """Seconds without a frame before the camera counts as silent: five frames, ≥ 0.5 s."""
+        return max(0.5, 5.0 / self.rate_hz)
 
 
 ForceSensorSettings = Annotated[NetFTSettings | NetCANSettings, Field(discriminator="driver")]

@@ -1,5 +1,9 @@
-"""Device drivers behind one small base; importing this package registers every driver."""
+"""Device drivers behind one small base; importing this package registers every driver.
 
-from acquisition.drivers import camera, dvrk, netcan, netft
+A driver module that fails to import is an error (a missing dependency names itself), never a
+driver silently missing from the registry.
+"""
 
-__all__ = ["camera", "dvrk", "netcan", "netft"]
+from acquisition.drivers import camera, dvrk, netcan, netft, sim_camera
+
+__all__ = ["camera", "dvrk", "netcan", "netft", "sim_camera"]

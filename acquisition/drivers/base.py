@@ -9,16 +9,19 @@ raise ``DeviceConnectionError`` naming the device and address if it does not ans
 Rejected input (garbage, wrong header, truncated records) is counted, never raised: a driver
 must not die of a bad datagram. Drivers register by name in ``DRIVERS`` so a rig configuration
 picks them (``driver = "netft"``).
+
+A driver is generic over its settings type (``Driver[DvrkSettings]``); every settings type
+declares ``silence_timeout_s``, how long the stream may stay quiet before the recorder reports
+it silent (``DriverSettings``).
 """
 
 from __future__ import annotations
 
 import threading
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any, ClassVar, Self
+from typing import ClassVar, Generic, Protocol, Self, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -75,7 +78,19 @@ class Counters:
             return self.received, self.rejected, self.dropped
 
 
-class Driver(ABC):
+class DriverSettings(Protocol):
+    """What the base and the recorder need of a device's settings."""
+
+    @property
+    def silence_timeout_s(self) -> float:
+        """Seconds without input after which the stream counts as silent."""
+        ...
+
+
+S_co = TypeVar("S_co", bound=DriverSettings, covariant=True)
+
+
+class Driver(ABC, Generic[S_co]):
     """Base of every device driver. Subclasses set ``name`` and ``device`` and fill the hooks."""
 
     name: ClassVar[str]
@@ -83,8 +98,8 @@ class Driver(ABC):
     device: ClassVar[str]
     """The rig role it fills: ``force_sensor``, ``psm`` or ``camera``."""
 
-    def __init__(self, settings: Any, clock: HostClock) -> None:
-        self.settings = settings
+    def __init__(self, settings: S_co, clock: HostClock) -> None:
+        self.settings: S_co = settings
         self.clock = clock
         self.counters = Counters()
         self._opened = False
@@ -163,15 +178,20 @@ class Driver(ABC):
         """Calibration and settings as read from the device, by file name, for the session."""
         return {}
 
-    def set_bias(self) -> None:  # noqa: B027 (optional hook; most devices have no bias)
+    def set_bias(self) -> None:
         """Zero the device's software bias, where it has one."""
 
 
+AnyDriver = Driver[DriverSettings]
+"""A driver of any device, as the recorder holds it."""
+
+_D = TypeVar("_D", bound=type[AnyDriver])
+
 #: Driver classes by rig-configuration name.
-DRIVERS: dict[str, type[Driver]] = {}
+DRIVERS: dict[str, type[AnyDriver]] = {}
 
 
-def register_driver(cls: type[Driver]) -> type[Driver]:
+def register_driver(cls: _D) -> _D:
     """Class decorator: add a driver to ``DRIVERS`` under its ``name``."""
     if cls.name in DRIVERS:
         raise AcquisitionError(f"driver name {cls.name!r} registered twice")
@@ -179,13 +199,10 @@ def register_driver(cls: type[Driver]) -> type[Driver]:
     return cls
 
 
-def driver_class(name: str) -> type[Driver]:
+def driver_class(name: str) -> type[AnyDriver]:
     """The driver registered as ``name``; the error lists the known names."""
     try:
         return DRIVERS[name]
     except KeyError:
         known = ", ".join(sorted(DRIVERS)) or "none"
         raise AcquisitionError(f"no driver named {name!r} (known: {known})") from None
-
-
-DriverFactory = Callable[[Any, HostClock], Driver]

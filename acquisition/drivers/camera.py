@@ -51,7 +51,7 @@ class FrameClock:
 
 
 @register_driver
-class CameraDriver(Driver):
+class CameraDriver(Driver[CameraSettings]):
     """OpenCV ``VideoCapture`` on ``settings.source``; one raw ``Frame`` per read."""
 
     name = "opencv"
@@ -59,7 +59,6 @@ class CameraDriver(Driver):
 
     def __init__(self, settings: CameraSettings, clock: HostClock) -> None:
         super().__init__(settings, clock)
-        self.settings: CameraSettings = settings
         self._cap: Any = None
         self._frames = FrameClock(settings.rate_hz)
         self._is_file = isinstance(settings.source, str) and os.path.isfile(settings.source)

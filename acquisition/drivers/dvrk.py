@@ -356,7 +356,7 @@ class StreamerParser:
 
 # -- the driver ----------------------------------------------------------------------------------
 @register_driver
-class DvrkDriver(Driver):
+class DvrkDriver(Driver[DvrkSettings]):
     """The PSM's sawSocketStreamer, listened to on ``bind_host:port`` (UDP).
 
     A UDP listener only knows the device is there by hearing it, so ``open()`` waits up to
@@ -371,7 +371,6 @@ class DvrkDriver(Driver):
         self, settings: DvrkSettings, clock: HostClock, *, open_timeout_s: float = 2.0
     ) -> None:
         super().__init__(settings, clock)
-        self.settings: DvrkSettings = settings
         self.open_timeout_s = open_timeout_s
         self.parser = StreamerParser(settings.rate_hz)
         self._sock: socket.socket | None = None

@@ -245,12 +245,11 @@ class FirmwareAnswer:
 
 
 @register_driver
-class NetCANDriver(Driver):
+class NetCANDriver(Driver[NetCANSettings]):
     """An ATI Net CANbus OEM board: one ``/force_sensor/wrench`` sample per gauge poll."""
 
     name: ClassVar[str] = "netcan"
     device: ClassVar[str] = "force_sensor"
-    settings: NetCANSettings
 
     def __init__(self, settings: NetCANSettings, clock: HostClock) -> None:
         super().__init__(settings, clock)

@@ -64,12 +64,11 @@ CALINFO_ATTACHMENT = "netft_readcalinfo.bin"
 
 
 @register_driver
-class NetFTDriver(Driver):
+class NetFTDriver(Driver[NetFTSettings]):
     """An ATI Net F/T box: one ``/force_sensor/wrench`` sample per RDT record."""
 
     name: ClassVar[str] = "netft"
     device: ClassVar[str] = "force_sensor"
-    settings: NetFTSettings
 
     def __init__(self, settings: NetFTSettings, clock: HostClock) -> None:
         super().__init__(settings, clock)

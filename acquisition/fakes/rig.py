@@ -25,6 +25,7 @@ import time
 import tomllib
 from collections.abc import Mapping
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, Self
@@ -32,9 +33,10 @@ from typing import Any, ClassVar, Self
 import numpy as np
 
 from acquisition.clock import HostClock
-from acquisition.drivers.base import Driver, Frame, Sample
+from acquisition.drivers.base import AnyDriver, Driver, Frame, Sample
+from acquisition.drivers.sim_camera import published_feed
 from acquisition.errors import AcquisitionError, DeviceConnectionError
-from acquisition.fakes.camera import SimCameraFeed, published_feed
+from acquisition.fakes.camera import SimCameraFeed
 from acquisition.fakes.dvrk import DvrkFake
 from acquisition.fakes.faults import FaultPlan
 from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
@@ -124,6 +126,45 @@ class SimulatedRig:
         self.netcan: Any = None
         self.dvrk: DvrkFake | None = None
         self.camera_feed: SimCameraFeed | None = None
+
+    @classmethod
+    def for_recording(
+        cls,
+        clip_name: ClipName,
+        seed: int,
+        rig: RigConfig,
+        image_size: tuple[int, int],
+        *,
+        duration_s: float | None,
+        free_ports: bool,
+    ) -> SimulatedRig:
+        """The simulated rig ``acq record --simulated`` records from: ``rig`` with its camera
+        made the ``sim`` driver at ``image_size`` (width, height), a clip as long as the session
+        (at most ``MAX_CLIP_SECONDS``; longer sessions loop it), the network fakes in a child
+        process. ``recording_streams`` gives the streams to record beside the rig's devices."""
+        width, height = int(image_size[0]), int(image_size[1])
+        camera = rig.camera.model_copy(
+            update={
+                "driver": "sim",
+                "source": str(rig.camera.source) if rig.camera.driver == "sim" else "simulated-rig",
+                "width": width,
+                "height": height,
+            }
+        )
+        clip_s = min(duration_s, MAX_CLIP_SECONDS) if duration_s is not None else MAX_CLIP_SECONDS
+        return cls(
+            clip_name,
+            seed,
+            rig.model_copy(update={"camera": camera}),
+            (width, height),
+            clip_seconds=max(clip_s, 1.0),
+            free_ports=free_ports,
+            fakes_process=True,
+        )
+
+    def recording_streams(self, clock: HostClock) -> dict[str, AnyDriver]:
+        """Streams recorded beside the rig's devices: the contact truth (``simulation``)."""
+        return {"simulation": self.truth_stream(clock)}
 
     @property
     def clip(self) -> SimulatedClip:
@@ -406,7 +447,14 @@ if __name__ == "__main__":
     sys.exit(_child_main())
 
 
-class ContactTruthStream(Driver):
+@dataclass(frozen=True)
+class TruthStreamSettings:
+    """Settings of the contact-truth stream: only how long it may stay quiet (s)."""
+
+    silence_timeout_s: float = 0.5
+
+
+class ContactTruthStream(Driver[TruthStreamSettings]):
     """The simulated clip's true contact wrench (1 kHz, sensor frame) as a recorder stream.
 
     Not a device (not in the driver registry): a simulated session's ground truth for testing
@@ -421,7 +469,7 @@ class ContactTruthStream(Driver):
     def __init__(
         self, clip: SimulatedClip, start_monotonic_s: float, start_unix_ns: int, clock: HostClock
     ) -> None:
-        super().__init__(None, clock)
+        super().__init__(TruthStreamSettings(), clock)
         self.clip = clip
         self._start_s = start_monotonic_s
         self._start_ns = start_unix_ns

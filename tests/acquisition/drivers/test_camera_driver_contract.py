@@ -12,7 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from acquisition.fakes.camera import SimCameraFeed, published_feed
+from acquisition.drivers.sim_camera import published_feed
+from acquisition.fakes.camera import SimCameraFeed
 from acquisition.sim import SimulatedClip, simulate_clip
 from schemas.conditions import ClipName
 from schemas.rig import CameraSettings

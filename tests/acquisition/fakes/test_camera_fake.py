@@ -10,8 +10,9 @@ import pytest
 
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Frame, driver_class
+from acquisition.drivers.sim_camera import SimCameraDriver, published_feed
 from acquisition.errors import DeviceConnectionError
-from acquisition.fakes.camera import SimCameraDriver, SimCameraFeed, published_feed
+from acquisition.fakes.camera import SimCameraFeed
 from acquisition.fakes.faults import FaultPlan, FaultWindow
 from acquisition.sim import SimulatedClip, simulate_clip
 from schemas.conditions import ClipName
