@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from acquisition.sim.kinematics import (
+from acquisition.kinematics import (
     INSERTION_OFFSET_M,
     Chain,
     ToolKinematics,

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from acquisition import kinematics as kin_mod
 from acquisition.sim import clocks as clk
 from acquisition.sim import dynamics as dyn_mod
-from acquisition.sim import kinematics as kin_mod
 from acquisition.sim import sensor as sensor_mod
 from acquisition.sim import tissue as tissue_mod
 from acquisition.sim.camera import SimCamera
@@ -119,7 +119,7 @@ def simulate_clip(
     touch = tissue_mod.contact(tissue, plan.tip_stage_m, plan.grasped, PHYSICS_RATE_HZ)
     try:
         q = kin_mod.inverse_position(kin, layout.stage_to_base(plan.tip_stage_m), plan.wrist_rad)
-    except SimulationError as exc:
+    except kin_mod.KinematicsError as exc:
         raise SimulationError(f"clip {name}: {exc}") from exc
 
     # The tool pushes on the tissue with F (stage = base axes); in the tip frame that is Rᵀ·F.

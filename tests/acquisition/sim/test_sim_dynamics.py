@@ -7,6 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from acquisition.kinematics import (
+    INSERTION_OFFSET_M,
+    body_jacobian,
+    frame_chain,
+    tool_kinematics,
+)
 from acquisition.sim.dynamics import (
     GRAVITY_MPS2,
     STRIBECK_VELOCITY,
@@ -14,12 +20,6 @@ from acquisition.sim.dynamics import (
     gravity_effort,
     joint_efforts,
     wrench_estimate,
-)
-from acquisition.sim.kinematics import (
-    INSERTION_OFFSET_M,
-    body_jacobian,
-    frame_chain,
-    tool_kinematics,
 )
 from acquisition.sim.rig import rig_layout
 from schemas.conditions import Configuration, Tool

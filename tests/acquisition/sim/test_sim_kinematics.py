@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from acquisition.sim.errors import SimulationError
-from acquisition.sim.kinematics import (
+from acquisition.kinematics import (
     INSERTION_OFFSET_M,
     SHAFT_D_M,
+    KinematicsError,
     body_jacobian,
     forward,
     inverse_position,
@@ -86,7 +86,7 @@ def test_inverse_position_round_trips(tool: Tool) -> None:
 
 def test_inverse_position_rejects_unreachable_targets() -> None:
     kin = tool_kinematics(Tool.T1)
-    with pytest.raises(SimulationError, match="joint limits"):
+    with pytest.raises(KinematicsError, match="joint limits"):
         inverse_position(kin, np.array([[0.0, 0.0, -0.40]]), np.zeros((1, 3)))
 
 

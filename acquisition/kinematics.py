@@ -1,4 +1,8 @@
-"""Forward kinematics, body Jacobian and position inverse kinematics of the simulated PSM.
+"""Forward kinematics, body Jacobian and position inverse kinematics of the PSM with its tool.
+
+One model for the simulated arm (``acquisition.sim``) and the dVRK driver, which computes the
+body Jacobian from ``measured_js`` because the streamer cannot send it (``shared/PROTOCOLS.md``,
+"dVRK PSM"); it depends on nothing of the simulation.
 
 The arm is the dVRK PSM in Craig's *modified* Denavit-Hartenberg convention, with the numbers
 of ``shared/reference/PSM.md`` (from the dVRK's ``psm.json`` and the two tool files). Link ``i``
@@ -24,10 +28,15 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from acquisition.sim.errors import SimulationError
+from acquisition.errors import AcquisitionError
 from schemas.conditions import Tool
 
 F64 = npt.NDArray[np.float64]
+
+
+class KinematicsError(AcquisitionError, ValueError):
+    """Joint values of the wrong shape, or a pose the arm cannot reach within its limits."""
+
 
 _HALF_PI = 0.5 * np.pi
 
@@ -111,7 +120,7 @@ def _as_joints(q: F64) -> F64:
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != 6:
-        raise SimulationError(f"joint array: expected shape (n, 6), got {np.shape(q)}")
+        raise KinematicsError(f"joint array: expected shape (n, 6), got {np.shape(q)}")
     return arr
 
 
@@ -224,7 +233,7 @@ def inverse_position(
     ``wrist`` is (n, 3): roll, wrist pitch, wrist yaw (rad), held as given. Solved by Newton
     steps on the tip position, vectorised over all samples, from a straight-wrist guess
     (a spherical-coordinate solution about the RCM). Returns the full joint array (n, 6).
-    Raises ``SimulationError`` if a target is unreachable or the solution leaves the joint limits.
+    Raises ``KinematicsError`` if a target is unreachable or the solution leaves the joint limits.
     """
     target = np.asarray(tip_m, dtype=np.float64)
     n = target.shape[0]
@@ -250,11 +259,11 @@ def inverse_position(
     residual = np.linalg.norm(target - frame_chain(kin, q)[6][3], axis=1)
     worst = float(residual.max()) if n else 0.0
     if worst > 1e-7:
-        raise SimulationError(f"inverse kinematics ({kin.tool}): residual {worst:.2e} m")
+        raise KinematicsError(f"inverse kinematics ({kin.tool}): residual {worst:.2e} m")
     low = np.asarray(kin.lower[:3])
     high = np.asarray(kin.upper[:3])
     if np.any(q[:, :3] < low) or np.any(q[:, :3] > high):
-        raise SimulationError(f"inverse kinematics ({kin.tool}): target outside joint limits")
+        raise KinematicsError(f"inverse kinematics ({kin.tool}): target outside joint limits")
     return q
 
 
