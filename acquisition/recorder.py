@@ -367,6 +367,8 @@ class Recorder:
                 last = s.driver.counters.last_receive_ns
                 silent_s = max((now_ns - last) / 1e9, 0.0) if last is not None else 0.0
                 self._track_silence(s, silent_s, now_ns)
+                for notice in s.driver.notices():
+                    self._event(notice)
                 if s.silent_since_ns is not None:
                     warnings.append(f"{s.driver.describe()}: silent for {silent_s:.1f} s")
                 if dropped > s.last_dropped:
@@ -627,6 +629,9 @@ def record_session(
     clock = clock or HostClock()
     path = session_path(out_dir, clip)
     ensure_no_session(path)
+    if rig.psm.tool is None:  # the body Jacobian needs the mounted tool's kinematic model
+        psm = rig.psm.model_copy(update={"tool": clip.tool.value})
+        rig = rig.model_copy(update={"psm": psm})
     if drivers is None:
         drivers = make_drivers(rig, clock)
     if extra_streams:

@@ -35,6 +35,13 @@ class FakeDevice(StrEnum):
     dvrk = "dvrk"
 
 
+class DvrkVersion(StrEnum):
+    """The dVRK whose streamer the fake is (2.4 added ``measured_cs``, the wrench estimate)."""
+
+    v23 = "2.3"
+    v24 = "2.4"
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(p) for p in text.lower().split("x"))
@@ -115,9 +122,16 @@ def record(
             raise fail("--rig is required (or --simulated for the shipped simulated rig)")
         live: Live | None = None
 
+        shown = 0
+
         def tick(recorder: Recorder) -> None:
+            nonlocal shown
             if live is not None:
                 live.update(render_status(recorder.status(), recorder.path))
+                events = recorder.events
+                for event in events[shown:]:  # silences, resumptions, notices: once each
+                    live.console.print(f"  {event}")
+                shown = len(events)
 
         def run(
             config: RigConfig,
@@ -150,7 +164,7 @@ def record(
             finally:
                 if live is not None:
                     live.stop()
-            for event in result.events:
+            for event in result.events[shown:]:
                 err_console.print(f"  {event}")
             total = sum(result.written.values())
             print(f"wrote {result.path} ({result.elapsed_s:.1f} s, {total} messages)")
@@ -212,6 +226,13 @@ def fake(
     truncate_p: Annotated[float, typer.Option("--truncate-p", min=0.0, max=1.0)] = 0.0,
     duplicate_p: Annotated[float, typer.Option("--duplicate-p", min=0.0, max=1.0)] = 0.0,
     clip_seconds: Annotated[float, typer.Option("--clip-seconds", min=1.0)] = 120.0,
+    dvrk_version: Annotated[
+        DvrkVersion,
+        typer.Option("--dvrk-version", help="dvrk: the streamer of dVRK 2.3 or 2.4 (measured_cs)."),
+    ] = DvrkVersion.v24,
+    packed: Annotated[
+        bool, typer.Option("--packed", help="dvrk: all commands in one datagram (before 2022).")
+    ] = False,
     duration: Annotated[
         float | None, typer.Option("--duration", help="Stop after S seconds (else Ctrl-C).")
     ] = None,
@@ -238,8 +259,19 @@ def fake(
             dest = port or (config.psm.port if config else 48051)
             target = host if config is None else config.psm.bind_host
             target = "127.0.0.1" if target in ("0.0.0.0", "") else target
-            running: DeviceFake = DvrkFake(sim, host=target, port=dest, faults=plan)
-            what = f"dVRK streamer fake sending to udp://{target}:{dest} at 200 Hz"
+            running: DeviceFake = DvrkFake(
+                sim,
+                host=target,
+                port=dest,
+                faults=plan,
+                version=dvrk_version.value,
+                packed=packed,
+            )
+            form = "packed" if packed else "one datagram per command"
+            what = (
+                f"dVRK {dvrk_version.value} streamer fake sending to udp://{target}:{dest} at "
+                f"200 Hz ({form})"
+            )
         elif device is FakeDevice.netft:
             fs = config.force_sensor if config else None
             ports = (

@@ -91,6 +91,13 @@ class DvrkSettings(_Settings):
     arm: str = "PSM2"
     rate_hz: Annotated[float, Field(gt=0)] = 200.0
     silence_timeout_s: Annotated[float, Field(gt=0)] = 0.5
+    tool: Literal["T1", "T2"] | None = Field(
+        default=None,
+        description=(
+            "The mounted tool, whose kinematic model gives the body Jacobian from measured_js; "
+            "unset: the recorder takes it from the clip's name."
+        ),
+    )
 
 
 class CameraSettings(_Settings):

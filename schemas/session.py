@@ -85,6 +85,13 @@ class DeviceInfo(_Model):
     serial: str = ""
     firmware: str = ""
     model: str = ""
+    streams: dict[str, str] = Field(
+        default_factory=dict,
+        description=(
+            "How topics of this device were obtained, where not simply received: computed "
+            "(and from what), converted, or absent (and why)."
+        ),
+    )
 
 
 class SessionInfo(_Model):

@@ -181,6 +181,11 @@ class Driver(ABC, Generic[S_co]):
     def set_bias(self) -> None:
         """Zero the device's software bias, where it has one."""
 
+    def notices(self) -> list[str]:
+        """Facts about the stream to tell the operator once (not errors), new since the last
+        call; the recorder adds them to its events."""
+        return []
+
 
 AnyDriver = Driver[DriverSettings]
 """A driver of any device, as the recorder holds it."""

@@ -1,9 +1,10 @@
 """The dVRK PSM through sawSocketStreamer: CRTK read commands as JSON datagrams over UDP.
 
 The streamer sends, per period (200 Hz here), one datagram per configured command:
-``{"<command>": <payload>}`` followed by a newline (``shared/PROTOCOLS.md``). The driver binds a
-UDP socket on the address the streamer sends to and turns each datagram into the schema message
-of its topic (one MCAP channel per command):
+``{"<command>": <payload>}`` followed by a newline; streamers before 2022 packed all commands
+of a period into one object, which parses the same way (``shared/PROTOCOLS.md``, "dVRK PSM").
+The driver binds a UDP socket on the address the streamer sends to and turns each command into
+the schema message of its topic (one MCAP channel per topic):
 
 ==================  =============================  =====================================
 command             topic                          message
@@ -14,21 +15,29 @@ jaw/measured_js     ``/PSM/jaw/measured_js``       ``JointState`` (``jaw``)
 jaw/setpoint_js     ``/PSM/jaw/setpoint_js``       ``JointState``
 measured_cp         ``/PSM/measured_cp``           ``PoseSample`` (PSM base frame)
 local/measured_cv   ``/PSM/local/measured_cv``     ``TwistSample`` (body frame)
-body/measured_cf    ``/PSM/body/measured_cf``      ``WrenchSample`` (body frame)
-measured_cs         ``/PSM/body/measured_cf``      only while ``body/measured_cf`` is null
-body/jacobian       ``/PSM/body/jacobian``         ``Jacobian`` (6×6, row-major)
+measured_cs         ``/PSM/body/measured_cf``      ``WrenchSample`` (body frame, dVRK ≥ 2.4)
+(computed)          ``/PSM/body/jacobian``         ``Jacobian`` (6×6, row-major)
 ==================  =============================  =====================================
+
+What a real streamer sends, and what the driver makes of it:
+
+- ``body/jacobian`` and ``body/measured_cf`` are always ``null`` (cisst has no JSON serialiser
+  for them): "not provided", counted in ``not_provided`` (not rejected) and reported once
+  (``notices``). A non-null payload of either is not used either: the driver derives both.
+- ``measured_cs`` (dVRK ≥ 2.4) carries the wrench estimate with its ``Force`` in the *base*
+  frame (``R · F_body``, R the rotation of the same message's ``Position``); the driver
+  rotates it back (``Rᵀ · F``) and records the body wrench. ``ForceIsValid`` (or
+  ``PositionIsValid``) false: no wrench for that period (``not_provided``). On dVRK ≤ 2.3 there
+  is no ``measured_cs`` and the topic stays absent; ``device_info`` says so.
+- The body Jacobian is computed from each accepted ``measured_js`` with the tool's kinematic
+  model (``acquisition.kinematics``, ``settings.tool``), stamped like it; ``device_info`` says
+  so.
 
 What it tolerates (all counted as rejected, never raised): bytes that are not JSON, JSON that
 is not one object, payloads of a known command with missing or ill-shaped fields, and per
 command a ``Timestamp`` not later than the last one accepted (a duplicated or out-of-order
 datagram). Unknown commands and unknown keys are ignored without counting. ``null`` fields
 become empty lists (efforts) or ``None`` (timestamps).
-
-A bare matrix payload of ``body/jacobian`` (cisst serialises a ``vctDoubleMat`` without a
-timestamp) has no device time; a datagram byte-identical to the previous one of that command is
-then taken as a duplicate. Where a layout fact is *unverified* (PROTOCOLS.md), it is decided
-in one function of this module (``parse_payload``).
 """
 
 from __future__ import annotations
@@ -42,12 +51,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from acquisition import kinematics
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
+from schemas.conditions import Tool
 from schemas.messages import Jacobian, JointState, Message, PoseSample, TwistSample, WrenchSample
 from schemas.rig import DvrkSettings
+from schemas.session import DeviceInfo
 
 #: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
 MAX_DATAGRAM_BYTES = 65536
@@ -67,6 +81,13 @@ COMMAND_TOPICS: dict[str, str] = {
     "measured_cs": topics.PSM_MEASURED_CF,
     "body/jacobian": topics.PSM_JACOBIAN,
 }
+
+#: Commands the streamer sends but cannot fill (always ``null``); their topics are derived.
+NOT_SERIALISED: tuple[str, ...] = ("body/jacobian", "body/measured_cf")
+
+#: How long ``open()`` keeps listening after the first datagram to learn which commands the
+#: streamer sends (s): several periods, so one lost datagram does not hide a command.
+SURVEY_S = 0.1
 
 
 class PayloadError(ValueError):
@@ -218,10 +239,17 @@ def _twist(payload: Any) -> TwistSample:
     )
 
 
-def _wrench(payload: Any) -> WrenchSample | None:
-    """``body/measured_cf`` or ``measured_cs``: ``Force`` [6] (force N, torque N·m), body frame.
+def _is_true(payload: dict[str, Any], key: str) -> bool:
+    value = payload.get(key, True)
+    return value if isinstance(value, bool) else True
 
-    ``None`` when the payload carries no force (``null`` payload or a ``null`` ``Force``).
+
+def _cartesian_state_wrench(payload: Any) -> WrenchSample | None:
+    """``measured_cs``: its ``Force`` [6] (base-oriented force N, torque N·m) rotated into the
+    body frame with the transpose of its own ``Position`` rotation.
+
+    ``None`` (not provided) for a ``null`` payload or ``Force``, or when ``ForceIsValid`` or
+    ``PositionIsValid`` is false.
     """
     if payload is None:
         return None
@@ -231,38 +259,32 @@ def _wrench(payload: Any) -> WrenchSample | None:
     if force is None:
         return None
     values = _floats(force, "Force", 6)
+    position = payload.get("Position")
+    if not isinstance(position, dict):
+        raise PayloadError("Position: expected {Rotation, Translation}")
+    rotation = _rotation(position.get("Rotation"))
+    if not (_is_true(payload, "ForceIsValid") and _is_true(payload, "PositionIsValid")):
+        return None
+    rt = np.asarray(rotation, dtype=np.float64).T
+    body_force = rt @ np.asarray(values[:3])
+    body_torque = rt @ np.asarray(values[3:])
     return WrenchSample(
         frame_id="body",
         device_time_s=_timestamp(payload),
-        force_n=values[:3],
-        torque_nm=values[3:],
+        force_n=[float(v) for v in body_force],
+        torque_nm=[float(v) for v in body_torque],
     )
 
 
-def _jacobian(payload: Any) -> Jacobian:
-    """A 6×6 matrix: nested rows (cisst's ``vctDoubleMat``), a flat list of 36, or an object
-    with the matrix under ``Jacobian``/``Data`` and a ``Timestamp``."""
-    device_time: float | None = None
-    valid = True
-    if isinstance(payload, dict):
-        device_time = _timestamp(payload)
-        valid = _valid(payload)
-        payload = payload.get("Jacobian", payload.get("Data"))
-    if not isinstance(payload, list):
-        raise PayloadError("expected a 6×6 matrix")
-    if payload and all(isinstance(row, list) for row in payload):
-        if len(payload) != 6:
-            raise PayloadError(f"expected 6 rows, got {len(payload)}")
-        data = [v for row in payload for v in _floats(row, "Jacobian row", 6)]
-    else:
-        data = _floats(payload, "Jacobian", 36)
-    return Jacobian(device_time_s=device_time, rows=6, cols=6, data=data, valid=valid)
+def _not_serialised(payload: Any) -> None:
+    """``body/jacobian`` and ``body/measured_cf``: never filled by the streamer; not used."""
+    return None
 
 
 def parse_payload(command: str, payload: Any) -> Message | None:
-    """The message of one known command's payload; ``None`` if the payload carries nothing
-    (a ``null`` wrench). Raises ``PayloadError`` for a malformed payload, ``KeyError`` for a
-    command this driver does not use."""
+    """The message of one known command's payload; ``None`` if it provides nothing (``null``,
+    a command the streamer never fills, or a wrench flagged invalid). Raises ``PayloadError``
+    for a malformed payload, ``KeyError`` for a command this driver does not use."""
     parser: Callable[[Any], Message | None]
     if command in ("measured_js", "setpoint_js"):
         return _joint_state(payload, topics.PSM_JOINT_NAMES)
@@ -271,9 +293,9 @@ def parse_payload(command: str, payload: Any) -> Message | None:
     parser = {
         "measured_cp": _pose,
         "local/measured_cv": _twist,
-        "body/measured_cf": _wrench,
-        "measured_cs": _wrench,
-        "body/jacobian": _jacobian,
+        "body/measured_cf": _not_serialised,
+        "measured_cs": _cartesian_state_wrench,
+        "body/jacobian": _not_serialised,
     }[command]
     return parser(payload)
 
@@ -287,6 +309,7 @@ class ParseResult:
     rejected: int = 0
     dropped: int = 0
     ignored: int = 0
+    not_provided: int = 0
 
 
 class StreamerParser:
@@ -300,7 +323,10 @@ class StreamerParser:
         self.rate_hz = rate_hz
         self._last_time: dict[str, float] = {}
         self._last_bytes: dict[str, bytes] = {}
-        self._cf_seen = False
+        self.heard: set[str] = set()
+        """Known commands seen so far (parseable or not)."""
+        self.not_provided: dict[str, int] = {}
+        """Per command, payloads that provided nothing (``null``, or an invalid wrench)."""
 
     def parse(self, datagram: bytes) -> ParseResult:
         """Parse one datagram (never raises)."""
@@ -317,6 +343,7 @@ class StreamerParser:
             if command not in COMMAND_TOPICS:
                 result.ignored += 1
                 continue
+            self.heard.add(command)
             self._parse_command(command, payload, datagram, result)
         return result
 
@@ -329,6 +356,8 @@ class StreamerParser:
             result.rejected += 1
             return
         if message is None:
+            self.not_provided[command] = self.not_provided.get(command, 0) + 1
+            result.not_provided += 1
             return
         device_time = getattr(message, "device_time_s", None)
         if device_time is None:
@@ -344,13 +373,9 @@ class StreamerParser:
                     result.rejected += 1
                     return
                 gap = (device_time - last) * self.rate_hz
-                if gap > 1.5 and not (command == "measured_cs" and self._cf_seen):
+                if gap > 1.5:
                     result.dropped += round(gap) - 1
             self._last_time[command] = device_time
-        if command == "body/measured_cf":
-            self._cf_seen = True
-        elif command == "measured_cs" and self._cf_seen:
-            return  # the dedicated command delivers the wrench; measured_cs would duplicate it
         result.messages.append((COMMAND_TOPICS[command], message))
 
 
@@ -362,6 +387,11 @@ class DvrkDriver(Driver[DvrkSettings]):
     A UDP listener only knows the device is there by hearing it, so ``open()`` waits up to
     ``open_timeout_s`` for a first parseable datagram (not delivered: it only proves the
     streamer is there) and raises ``DeviceConnectionError`` naming the address if none comes.
+    It then listens ``SURVEY_S`` longer to learn which commands the streamer sends (whether
+    ``measured_cs`` comes, i.e. dVRK ≥ 2.4), for ``device_info``.
+
+    With ``settings.tool`` set, every accepted ``measured_js`` also gives a computed body
+    Jacobian on ``/PSM/body/jacobian``.
     """
 
     name = "dvrk"
@@ -377,6 +407,12 @@ class DvrkDriver(Driver[DvrkSettings]):
         self._sequences: dict[str, int] = {}
         self.ignored = 0
         """Datagram items of commands this driver does not use."""
+        self.kinematics = (
+            kinematics.tool_kinematics(Tool(settings.tool)) if settings.tool is not None else None
+        )
+        self.heard_at_open: set[str] = set()
+        """Known commands heard while opening: what this streamer is configured to send."""
+        self._noticed: set[str] = set()
 
     def address(self) -> str:
         return f"udp://{self.settings.bind_host}:{self.settings.port}"
@@ -411,7 +447,81 @@ class DvrkDriver(Driver[DvrkSettings]):
             except OSError:
                 continue
             if probe.parse(datagram).messages:
+                self._survey(sock, probe)
                 return
+
+    def _survey(self, sock: socket.socket, probe: StreamerParser) -> None:
+        """Listen ``SURVEY_S`` longer with the throwaway parser to learn the commands sent;
+        what it rejects counts (bad input is bad input), what it parses is not delivered."""
+        end = time.monotonic() + SURVEY_S
+        while (left := end - time.monotonic()) > 0:
+            ready, _, _ = select.select([sock], [], [], left)
+            if ready:
+                try:
+                    result = probe.parse(sock.recv(MAX_DATAGRAM_BYTES))
+                except OSError:
+                    continue
+                self.counters.add(rejected=result.rejected)
+        self.heard_at_open = set(probe.heard)
+
+    def streams(self) -> dict[str, str]:
+        """How the derived topics are obtained, for the session metadata."""
+        out: dict[str, str] = {}
+        if self.kinematics is not None:
+            out[topics.PSM_JACOBIAN] = (
+                f"computed from {topics.PSM_MEASURED_JS} with the {self.kinematics.tool} tool's "
+                "kinematic model (the streamer sends body/jacobian as null)"
+            )
+        else:
+            out[topics.PSM_JACOBIAN] = (
+                "absent: no tool configured ([psm] tool), so the body Jacobian is not computed"
+            )
+        if "measured_cs" in self.heard_at_open:
+            out[topics.PSM_MEASURED_CF] = (
+                "from measured_cs (dVRK >= 2.4): Force rotated from the base into the body frame "
+                "with the message's Position rotation; periods with ForceIsValid false omitted"
+            )
+        else:
+            out[topics.PSM_MEASURED_CF] = (
+                "absent: the streamer sends no measured_cs (dVRK <= 2.3 streams no wrench "
+                "estimate; body/measured_cf is always null)"
+            )
+        return out
+
+    def device_info(self) -> DeviceInfo:
+        return DeviceInfo(
+            driver=self.name,
+            address=self.address(),
+            model=f"dVRK {self.settings.arm} (sawSocketStreamer)",
+            streams=self.streams(),
+        )
+
+    def notices(self) -> list[str]:
+        """Once per command: the streamer sent it as ``null`` (not provided; not an error)."""
+        out: list[str] = []
+        for command in sorted(tuple(self.parser.not_provided)):  # read by another thread
+            if command in self._noticed or command not in NOT_SERIALISED:
+                continue
+            self._noticed.add(command)
+            out.append(
+                f"{self.describe()}: {command} is null from the streamer (not provided; "
+                f"{COMMAND_TOPICS[command]} is derived instead)"
+            )
+        return out
+
+    def _jacobian_of(self, state: JointState) -> Jacobian | None:
+        """The body Jacobian at ``state``'s joint positions, stamped like it."""
+        if self.kinematics is None or len(state.position) != 6:
+            return None
+        q = np.asarray([state.position], dtype=np.float64)
+        jac = kinematics.body_jacobian(self.kinematics, q)[0]
+        return Jacobian(
+            device_time_s=state.device_time_s,
+            rows=6,
+            cols=6,
+            data=[float(v) for v in jac.ravel()],
+            valid=state.valid,
+        )
 
     def _receive(self, timeout_s: float) -> list[Sample | Frame]:
         sock = self._sock
@@ -435,11 +545,17 @@ class DvrkDriver(Driver[DvrkSettings]):
             rejected += result.rejected
             dropped += result.dropped
             self.ignored += result.ignored
+            messages = list(result.messages)
             for topic, message in result.messages:
+                if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
+                    jacobian = self._jacobian_of(message)
+                    if jacobian is not None:
+                        messages.append((topics.PSM_JACOBIAN, jacobian))
+            for topic, message in messages:
                 seq = self._sequences.get(topic, 0)
                 self._sequences[topic] = seq + 1
                 out.append(Sample(topic, message, host_ns, seq))
-            received += len(result.messages)
+            received += len(messages)
         self.counters.add(received=received, rejected=rejected, dropped=dropped)
         return out
 

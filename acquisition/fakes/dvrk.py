@@ -1,11 +1,14 @@
 """A fake dVRK PSM: sawSocketStreamer datagrams over UDP, played from a simulated clip.
 
-Per period of the clip's PSM stream (200 Hz) it sends one datagram per CRTK command, with the
-streamer's JSON shapes (``shared/PROTOCOLS.md``): joint states with ``Name``, ``Position``,
-``Velocity``, ``Effort``, ``Timestamp``, ``AutomaticTimestamp``, ``Valid``; ``measured_cp``
-with ``Position: {Rotation (row-major 3×3), Translation}``; ``local/measured_cv`` with
-``VelocityLinear``/``VelocityAngular``; ``body/measured_cf`` and ``measured_cs`` with
-``Force`` [6]; ``body/jacobian`` as a bare 6×6 matrix. Each datagram ends in a newline.
+Per period of the clip's PSM stream (200 Hz) it sends what a real dVRK of the chosen version
+sends (``shared/PROTOCOLS.md``, "dVRK PSM"): one datagram per CRTK read command (or, with
+``packed``, all of a period's commands in one object, as streamers before 2022 did); joint
+states with ``Name``, ``Position``, ``Velocity``, ``Effort``, ``Timestamp``,
+``AutomaticTimestamp``, ``Valid``; ``measured_cp`` with ``Position: {Rotation (row-major 3×3),
+Translation}``; ``local/measured_cv`` with ``VelocityLinear``/``VelocityAngular``;
+``body/measured_cf`` and ``body/jacobian`` always ``null``; from dVRK 2.4 ``measured_cs``, whose
+``Force`` is the clip's wrench estimate rotated into the base frame. Each datagram ends in a
+newline.
 
 Timestamps are the clip's dVRK clock (seconds since the dVRK started); when the clip loops they
 keep counting. Faults come from a ``FaultPlan``: silence (nothing sent), error windows
@@ -50,21 +53,38 @@ def _joint_payload(
     }
 
 
-def streamer_datagrams(
+#: dVRK versions whose streamer the fake can be: 2.4.0 added ``measured_cs`` (the wrench).
+DVRK_VERSIONS: tuple[str, ...] = ("2.3", "2.4")
+
+
+def _rotate(rotation: Sequence[Sequence[float]], v: Sequence[float]) -> list[float]:
+    r = np.asarray(rotation, dtype=np.float64)
+    return _list(r @ np.asarray(v, dtype=np.float64))
+
+
+def streamer_commands(
     psm: PsmStream,
     i: int,
     stamp: float,
     *,
     valid: bool = True,
     arm: str = "PSM2",
-    measured_cf_null: bool = False,
-) -> list[bytes]:
-    """The datagrams the streamer sends for sample ``i`` of ``psm`` (without the newline).
+    version: str = "2.4",
+) -> dict[str, Any]:
+    """The read commands' payloads a real streamer sends for sample ``i`` of ``psm``, in the
+    order of the shipped streamer configuration (``acquisition/rigs/dvrk/``).
 
-    ``measured_cf_null`` makes ``body/measured_cf`` serialise as ``null`` (as some dVRK builds
-    do, *unverified*); ``measured_cs`` then still carries the wrench.
+    As the real thing (``shared/PROTOCOLS.md``): ``body/measured_cf`` and ``body/jacobian`` are
+    always ``null`` (no JSON serialiser); ``measured_cs`` exists from 2.4 and carries the
+    wrench estimate rotated into the base frame with the same message's ``Position`` rotation,
+    and the body twist rotated likewise; its validity flags follow ``valid``.
     """
+    if version not in DVRK_VERSIONS:
+        raise ValueError(f"dVRK version {version!r}: expected one of {', '.join(DVRK_VERSIONS)}")
+    rotation = quaternion_to_rotation(_list(psm.tip_orientation_xyzw[i]))
+    translation = _list(psm.tip_position_m[i])
     wrench = _list(psm.wrench_estimate[i])
+    linear, angular = _list(psm.twist_linear_mps[i]), _list(psm.twist_angular_radps[i])
     stamped = {"Timestamp": stamp, "AutomaticTimestamp": True, "Valid": valid}
     commands: dict[str, Any] = {
         "measured_js": _joint_payload(
@@ -100,34 +120,50 @@ def streamer_datagrams(
             valid,
         ),
         "measured_cp": {
-            "Position": {
-                "Rotation": quaternion_to_rotation(_list(psm.tip_orientation_xyzw[i])),
-                "Translation": _list(psm.tip_position_m[i]),
-            },
+            "Position": {"Rotation": rotation, "Translation": translation},
             "MovingFrame": arm,
             "ReferenceFrame": f"{arm}_base",
             **stamped,
         },
         "local/measured_cv": {
-            "VelocityLinear": _list(psm.twist_linear_mps[i]),
-            "VelocityAngular": _list(psm.twist_angular_radps[i]),
+            "VelocityLinear": linear,
+            "VelocityAngular": angular,
             "MovingFrame": arm,
             "ReferenceFrame": arm,
             **stamped,
         },
-        "body/measured_cf": None
-        if measured_cf_null
-        else {"Force": wrench, "MovingFrame": arm, "ReferenceFrame": arm, **stamped},
-        "measured_cs": {
-            "Position": None,
-            "Velocity": None,
-            "Force": wrench,
-            "MovingFrame": arm,
-            "ReferenceFrame": f"{arm}_base",
-            **stamped,
-        },
-        "body/jacobian": [_list(row) for row in np.asarray(psm.jacobian[i])],
+        "body/measured_cf": None,
+        "body/jacobian": None,
     }
+    if version == "2.4":
+        commands["measured_cs"] = {
+            "Position": {"Rotation": rotation, "Translation": translation},
+            "PositionIsValid": valid,
+            "Velocity": _rotate(rotation, linear) + _rotate(rotation, angular),
+            "VelocityIsValid": valid,
+            "Force": _rotate(rotation, wrench[:3]) + _rotate(rotation, wrench[3:]),
+            "ForceIsValid": valid,
+            "Timestamp": stamp,
+            "Valid": valid,
+        }
+    return commands
+
+
+def streamer_datagrams(
+    psm: PsmStream,
+    i: int,
+    stamp: float,
+    *,
+    valid: bool = True,
+    arm: str = "PSM2",
+    version: str = "2.4",
+    packed: bool = False,
+) -> list[bytes]:
+    """The datagrams the streamer sends for sample ``i`` (without the newline): one per command
+    (since 2022), or all commands in one object when ``packed`` (the older streamer)."""
+    commands = streamer_commands(psm, i, stamp, valid=valid, arm=arm, version=version)
+    if packed:
+        return [json.dumps(commands, separators=(",", ":")).encode()]
     return [
         json.dumps({name: payload}, separators=(",", ":")).encode()
         for name, payload in commands.items()
@@ -152,22 +188,29 @@ class DvrkFake(DeviceFake):
         faults: FaultPlan | None = None,
         loop: bool = True,
         start_monotonic_s: float | None = None,
-        measured_cf_null: bool = False,
         arm: str = "PSM2",
+        version: str = "2.4",
+        packed: bool = False,
     ) -> None:
         self.clip = clip
         self.host = host
         self.port = port
         self.injector = FaultInjector(faults or FaultPlan())
         self.loop = loop
-        self.measured_cf_null = measured_cf_null
+        if version not in DVRK_VERSIONS:
+            raise ValueError(f"dVRK version {version!r}: expected one of {DVRK_VERSIONS}")
         self.arm = arm
+        self.version = version
+        self.packed = packed
         self._start_s = start_monotonic_s
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.periods_sent = 0
         self.datagrams_sent = 0
+        self.null_duplicates = 0
+        """Duplicated datagrams of a ``null`` command: they carry nothing, so a driver cannot
+        (and need not) tell them from the original."""
         psm = clip.psm
         n = len(psm.t_s)
         if n == 0:
@@ -242,7 +285,8 @@ class DvrkFake(DeviceFake):
                 stamp,
                 valid=not error,
                 arm=self.arm,
-                measured_cf_null=self.measured_cf_null,
+                version=self.version,
+                packed=self.packed,
             )
             for kind in self.injector.extras(t_s):
                 if kind is FaultKind.GARBAGE:
@@ -251,7 +295,10 @@ class DvrkFake(DeviceFake):
                     self._send(self._wrong_header(bodies[0]))
             sent_any = False
             for body in bodies:
-                for out in self.injector.outgoing(body, t_s):
+                outs = self.injector.outgoing(body, t_s)
+                if len(outs) > 1 and body.endswith(b":null}"):
+                    self.null_duplicates += len(outs) - 1
+                for out in outs:
                     self._send(out + b"\n")
                     sent_any = True
             if sent_any:

@@ -102,7 +102,8 @@ class SimulatedRig:
         faults: Mapping[str, FaultPlan] | None = None,
         clip: SimulatedClip | None = None,
         free_ports: bool = False,
-        measured_cf_null: bool = False,
+        dvrk_version: str = "2.4",
+        dvrk_packed: bool = False,
         fakes_process: bool = False,
     ) -> None:
         if rig.camera.driver != "sim":
@@ -116,7 +117,8 @@ class SimulatedRig:
         self.faults = dict(faults or {})
         self.free_ports = free_ports
         self.fakes_process = fakes_process
-        self.measured_cf_null = measured_cf_null
+        self.dvrk_version = dvrk_version
+        self.dvrk_packed = dvrk_packed
         self._clip = clip
         self._rig = rig
         self._stack: ExitStack | None = None
@@ -225,7 +227,8 @@ class SimulatedRig:
                 self.faults,
                 self.start_monotonic_s,
                 free_ports=self.free_ports,
-                measured_cf_null=self.measured_cf_null,
+                dvrk_version=self.dvrk_version,
+                dvrk_packed=self.dvrk_packed,
             )
             self.netft, self.dvrk = netft, dvrk
             updates.update(fake_updates)
@@ -284,7 +287,8 @@ def start_network_fakes(
     start_monotonic_s: float,
     *,
     free_ports: bool,
-    measured_cf_null: bool = False,
+    dvrk_version: str = "2.4",
+    dvrk_packed: bool = False,
 ) -> tuple[FakeNetFT | None, DvrkFake, dict[str, Any]]:
     """Start the Net F/T fake (if the rig's sensor is a Net F/T) and the dVRK fake on ``stack``;
     returns them and the rig-config updates that point the drivers at them."""
@@ -321,8 +325,9 @@ def start_network_fakes(
         port=port,
         faults=faults.get("psm"),
         start_monotonic_s=start_monotonic_s,
-        measured_cf_null=measured_cf_null,
         arm=psm.arm,
+        version=dvrk_version,
+        packed=dvrk_packed,
     )
     stack.enter_context(dvrk)
     return netft, dvrk, updates
@@ -359,7 +364,8 @@ class _FakesProcess:
             "rig": rig.rig_config.model_dump(mode="json"),
             "faults": {k: v.model_dump(mode="json") for k, v in rig.faults.items()},
             "free_ports": rig.free_ports,
-            "measured_cf_null": rig.measured_cf_null,
+            "dvrk_version": rig.dvrk_version,
+            "dvrk_packed": rig.dvrk_packed,
         }
         self._send(json.dumps(spec))
 
@@ -435,7 +441,8 @@ def _child_main() -> int:
             faults,
             float(value),
             free_ports=bool(spec["free_ports"]),
-            measured_cf_null=bool(spec["measured_cf_null"]),
+            dvrk_version=str(spec["dvrk_version"]),
+            dvrk_packed=bool(spec["dvrk_packed"]),
         )
         print(json.dumps({k: v.model_dump(mode="json") for k, v in updates.items()}), flush=True)
         while sys.stdin.readline():

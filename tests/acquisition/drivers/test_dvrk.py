@@ -28,7 +28,7 @@ from acquisition.fakes.rig import free_udp_port
 from acquisition.sim import SimulatedClip, simulate_clip
 from schemas import topics
 from schemas.conditions import ClipName
-from schemas.messages import Jacobian, JointState, PoseSample, TwistSample, WrenchSample
+from schemas.messages import JointState, PoseSample, TwistSample, WrenchSample
 from schemas.rig import DvrkSettings
 
 JS = {
@@ -128,26 +128,49 @@ def test_twist_layout() -> None:
     assert msg.linear_mps == [1, 2, 3] and msg.angular_radps == [4, 5, 6]
 
 
-def test_wrench_layouts_and_null() -> None:
-    msg = parse_payload("body/measured_cf", {"Force": [1, 2, 3, 4, 5, 6], "Timestamp": 2})
-    assert isinstance(msg, WrenchSample)
-    assert msg.force_n == [1, 2, 3] and msg.torque_nm == [4, 5, 6] and msg.frame_id == "body"
-    assert parse_payload("body/measured_cf", None) is None
-    assert parse_payload("measured_cs", {"Force": None, "Timestamp": 1}) is None
+def _cs(force: list[float], rotation: list[list[float]], **flags: object) -> dict[str, object]:
+    return {
+        "Position": {"Rotation": rotation, "Translation": [0.0, 0.0, -0.1]},
+        "PositionIsValid": True,
+        "Velocity": [0.0] * 6,
+        "VelocityIsValid": True,
+        "Force": force,
+        "ForceIsValid": True,
+        "Timestamp": 2.0,
+        "Valid": True,
+        **flags,
+    }
 
 
-@pytest.mark.parametrize(
-    "payload",
-    [
-        [[float(6 * r + c) for c in range(6)] for r in range(6)],
-        [float(i) for i in range(36)],
-        {"Jacobian": [[float(6 * r + c) for c in range(6)] for r in range(6)], "Timestamp": 4.0},
-    ],
-)
-def test_jacobian_layouts(payload: object) -> None:
-    msg = parse_payload("body/jacobian", payload)
-    assert isinstance(msg, Jacobian)
-    assert msg.data == [float(i) for i in range(36)]
+def test_measured_cs_force_is_rotated_from_base_into_body_frame() -> None:
+    # R: the tip's rotation in the base frame (body x along base y, body y along base -x).
+    rotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    body = np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3])
+    r = np.array(rotation)
+    base = np.concatenate([r @ body[:3], r @ body[3:]]).tolist()
+    msg = parse_payload("measured_cs", _cs(base, rotation))
+    assert isinstance(msg, WrenchSample) and msg.frame_id == "body"
+    assert np.allclose(msg.force_n, body[:3], atol=1e-12)
+    assert np.allclose(msg.torque_nm, body[3:], atol=1e-12)
+    assert msg.device_time_s == 2.0
+
+
+def test_measured_cs_invalid_force_or_null_provides_nothing() -> None:
+    eye = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    assert parse_payload("measured_cs", _cs([1.0] * 6, eye, ForceIsValid=False)) is None
+    assert parse_payload("measured_cs", _cs([1.0] * 6, eye, PositionIsValid=False)) is None
+    assert parse_payload("measured_cs", _cs(None, eye)) is None  # type: ignore[arg-type]
+    assert parse_payload("measured_cs", None) is None
+
+
+@pytest.mark.parametrize("command", ["body/jacobian", "body/measured_cf"])
+def test_null_commands_are_not_provided_not_rejected(command: str) -> None:
+    parser = StreamerParser()
+    results = [parser.parse(datagram(command, None)) for _ in range(3)]
+    assert all(r.not_provided == 1 and r.rejected == 0 and not r.messages for r in results)
+    assert parser.not_provided == {command: 3}
+    # Whatever a streamer might put there, the driver derives these topics itself.
+    assert parse_payload(command, [[1.0] * 6] * 6) is None
 
 
 @pytest.mark.parametrize(
@@ -159,8 +182,9 @@ def test_jacobian_layouts(payload: object) -> None:
         ("measured_cp", {"Position": {"Rotation": [[1, 0], [0, 1]], "Translation": [0, 0, 0]}}),
         ("measured_cp", {"Position": {"Rotation": [[0] * 3] * 3, "Translation": [0, 0, 0]}}),
         ("local/measured_cv", {"VelocityLinear": [1, 2]}),
-        ("body/measured_cf", {"Force": [1, 2, 3]}),
-        ("body/jacobian", [[1.0] * 6] * 5),
+        ("measured_cs", {"Force": [1, 2, 3], "Position": CP["Position"]}),
+        ("measured_cs", {"Force": [0] * 6, "Position": {"Rotation": [[0] * 3] * 3}}),
+        ("measured_cs", {"Force": [0] * 6}),
         ("measured_js", {"Position": [1.0], "Timestamp": "now"}),
     ],
 )
@@ -184,24 +208,6 @@ def test_timestamps_are_tracked_per_command() -> None:
     parser = StreamerParser()
     assert parser.parse(datagram("measured_js", JS)).messages
     assert parser.parse(datagram("setpoint_js", JS)).messages  # same stamp, other command
-
-
-def test_bare_jacobian_duplicate_is_rejected() -> None:
-    parser = StreamerParser()
-    data = datagram("body/jacobian", [[1.0] * 6] * 6)
-    assert parser.parse(data).messages
-    assert parser.parse(data).rejected == 1
-    assert parser.parse(datagram("body/jacobian", [[2.0] * 6] * 6)).messages
-
-
-def test_measured_cs_fills_in_only_while_measured_cf_is_null() -> None:
-    parser = StreamerParser()
-    cs = {"Force": [1, 2, 3, 4, 5, 6], "Timestamp": 1.0}
-    assert parser.parse(datagram("body/measured_cf", None)).messages == []
-    out = parser.parse(datagram("measured_cs", cs)).messages
-    assert [t for t, _ in out] == [topics.PSM_MEASURED_CF]
-    parser.parse(datagram("body/measured_cf", {"Force": [0] * 6, "Timestamp": 1.5}))
-    assert parser.parse(datagram("measured_cs", {**cs, "Timestamp": 2.0})).messages == []
 
 
 def test_unknown_commands_ignored_not_rejected() -> None:
@@ -264,7 +270,7 @@ def test_truncated_datagrams_are_rejected(full: bytes, cut: int) -> None:
 
 # -- the driver (contract: lifecycle, mute device, data from the fake) ---------------------
 def settings_for(port: int) -> DvrkSettings:
-    return DvrkSettings(driver="dvrk", bind_host="127.0.0.1", port=port)
+    return DvrkSettings(driver="dvrk", bind_host="127.0.0.1", port=port, tool="T1")
 
 
 def test_driver_refuses_to_open_when_nothing_arrives() -> None:
@@ -320,6 +326,13 @@ def test_driver_lifecycle_and_every_topic(clip: SimulatedClip) -> None:
     assert np.allclose(np.abs(np.dot(pose.orientation_xyzw, q)), 1.0, atol=1e-9)
     c = driver.counters.snapshot()
     assert c[0] == len(samples) and c[1] == 0 and fake.datagrams_sent > 0
+    assert set(driver.parser.not_provided) == {"body/jacobian", "body/measured_cf"}
+    notices = driver.notices()
+    assert len(notices) == 2 and all("null" in n for n in notices)
+    assert driver.notices() == []  # shown once
+    info = driver.device_info()
+    assert "computed" in info.streams[topics.PSM_JACOBIAN]
+    assert "measured_cs" in info.streams[topics.PSM_MEASURED_CF]
 
 
 def test_driver_listening_port_taken_is_a_connection_error() -> None:

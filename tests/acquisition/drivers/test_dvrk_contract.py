@@ -1,9 +1,10 @@
-"""The driver contract, run against the dVRK driver and its streamer fake."""
+"""The driver contract, run against the dVRK driver and its streamer fake, over every form a
+real streamer sends: dVRK 2.3 and 2.4, one datagram per command or packed (before 2022)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from functools import cache
 
 from acquisition.fakes.dvrk import DvrkFake
@@ -21,11 +22,14 @@ def _clip() -> SimulatedClip:
     )
 
 
-@contextmanager
-def _device() -> Iterator[DvrkSettings]:
-    port = free_udp_port()
-    with DvrkFake(_clip(), port=port):
-        yield DvrkSettings(driver="dvrk", bind_host="127.0.0.1", port=port)
+def _device(version: str, packed: bool) -> Callable[[], AbstractContextManager[DvrkSettings]]:
+    @contextmanager
+    def device() -> Iterator[DvrkSettings]:
+        port = free_udp_port()
+        with DvrkFake(_clip(), port=port, version=version, packed=packed):
+            yield DvrkSettings(driver="dvrk", bind_host="127.0.0.1", port=port, tool="T1")
+
+    return device
 
 
 def _absent() -> tuple[DvrkSettings, str]:
@@ -33,7 +37,18 @@ def _absent() -> tuple[DvrkSettings, str]:
     return DvrkSettings(driver="dvrk", bind_host="127.0.0.1", port=port), f"127.0.0.1:{port}"
 
 
-DVRK_CASE = DriverCase(id="dvrk", device=_device, absent=_absent, rate_hz=200.0)
+def _case(version: str, packed: bool) -> DriverCase:
+    name = f"dvrk-{version}" + ("-packed" if packed else "")
+    return DriverCase(id=name, device=_device(version, packed), absent=_absent, rate_hz=200.0)
 
 
-class TestDvrkContract(DriverContract, case=DVRK_CASE): ...
+class TestDvrk24Contract(DriverContract, case=_case("2.4", False)): ...
+
+
+class TestDvrk23Contract(DriverContract, case=_case("2.3", False)): ...
+
+
+class TestDvrk23PackedContract(DriverContract, case=_case("2.3", True)): ...
+
+
+class TestDvrk24PackedContract(DriverContract, case=_case("2.4", True)): ...

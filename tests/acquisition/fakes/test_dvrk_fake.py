@@ -8,6 +8,7 @@ import json
 import socket
 import time
 
+import numpy as np
 import pytest
 
 from acquisition.clock import HostClock
@@ -41,8 +42,8 @@ def test_datagram_shapes(clip: SimulatedClip) -> None:
         "measured_cp",
         "local/measured_cv",
         "body/measured_cf",
-        "measured_cs",
         "body/jacobian",
+        "measured_cs",
     ]
     js = bodies[0]["measured_js"]
     assert set(js) == {
@@ -55,14 +56,41 @@ def test_datagram_shapes(clip: SimulatedClip) -> None:
         "Valid",
     }
     assert len(js["Position"]) == 6 and js["Timestamp"] == 17.0
-    cp = bodies[4]["measured_cp"]["Position"]
-    assert len(cp["Rotation"]) == 3 and len(cp["Translation"]) == 3
+    cp = bodies[4]["measured_cp"]
+    assert len(cp["Position"]["Rotation"]) == 3 and len(cp["Position"]["Translation"]) == 3
+    assert (cp["MovingFrame"], cp["ReferenceFrame"]) == ("PSM2", "PSM2_base")
     cv = bodies[5]["local/measured_cv"]
     assert len(cv["VelocityLinear"]) == 3 and len(cv["VelocityAngular"]) == 3
-    assert len(bodies[6]["body/measured_cf"]["Force"]) == 6
-    assert len(bodies[8]["body/jacobian"]) == 6
-    nulls = [json.loads(b) for b in streamer_datagrams(clip.psm, 3, 17.0, measured_cf_null=True)]
-    assert nulls[6] == {"body/measured_cf": None}
+    # As the real streamer: no JSON serialiser for these two, always null.
+    assert bodies[6] == {"body/measured_cf": None} and bodies[7] == {"body/jacobian": None}
+    cs = bodies[8]["measured_cs"]
+    assert set(cs) == {
+        "Position",
+        "PositionIsValid",
+        "Velocity",
+        "VelocityIsValid",
+        "Force",
+        "ForceIsValid",
+        "Timestamp",
+        "Valid",
+    }
+    assert cs["Position"] == cp["Position"]
+    # Force is the body wrench estimate rotated into the base frame with Position's rotation.
+    r = np.asarray(cs["Position"]["Rotation"])
+    body = clip.psm.wrench_estimate[3]
+    assert np.allclose(cs["Force"][:3], r @ body[:3], atol=1e-12)
+    assert np.allclose(cs["Force"][3:], r @ body[3:], atol=1e-12)
+
+
+def test_dvrk_23_sends_no_measured_cs_and_packed_is_one_object(clip: SimulatedClip) -> None:
+    old = [json.loads(b) for b in streamer_datagrams(clip.psm, 3, 17.0, version="2.3")]
+    assert "measured_cs" not in {next(iter(b)) for b in old}
+    packed = streamer_datagrams(clip.psm, 3, 17.0, version="2.3", packed=True)
+    assert len(packed) == 1
+    merged = {k: v for b in old for k, v in b.items()}
+    assert json.loads(packed[0]) == merged
+    with pytest.raises(ValueError, match=r"2\.5"):
+        streamer_datagrams(clip.psm, 3, 17.0, version="2.5")
 
 
 def test_sends_newline_terminated_datagrams_at_the_clip_rate(clip: SimulatedClip) -> None:
@@ -113,7 +141,7 @@ def test_bad_datagrams_are_rejected_one_for_one(
     injected = getattr(fake.injector.counts, count)
     assert injected > 0
     received, rejected, _ = driver.counters.snapshot()
-    assert rejected == injected
+    assert rejected == injected - fake.null_duplicates
     assert received == len(samples)
     stamps = [s.message.device_time_s for s in samples if s.topic == topics.PSM_MEASURED_JS]
     assert stamps == sorted(set(stamps))  # no duplicate reached the output
