@@ -33,6 +33,8 @@ class FakeDevice(StrEnum):
     netft = "netft"
     netcan = "netcan"
     dvrk = "dvrk"
+    camera = "camera"
+    rig = "rig"
 
 
 class DvrkVersion(StrEnum):
@@ -195,7 +197,7 @@ def record(
 
 
 def fake(
-    device: Annotated[FakeDevice, typer.Argument(help="netft, netcan or dvrk.")],
+    device: Annotated[FakeDevice, typer.Argument(help="netft, netcan, dvrk, camera or rig.")],
     clip: Annotated[str, typer.Option("--clip", help="Clip whose simulation feeds it.")] = (
         "C_M1_T1_01"
     ),
@@ -236,11 +238,45 @@ def fake(
     duration: Annotated[
         float | None, typer.Option("--duration", help="Stop after S seconds (else Ctrl-C).")
     ] = None,
+    size: Annotated[
+        str, typer.Option("--size", help="camera, rig: camera WIDTHxHEIGHT.")
+    ] = "960x540",
+    write_rig: Annotated[
+        Path | None, typer.Option("--write-rig", help="rig: write the rig TOML here.")
+    ] = None,
+    force_sensor: Annotated[
+        str, typer.Option("--force-sensor", help="rig: netft, or netcan (on --channel vcan).")
+    ] = "netft",
 ) -> None:
-    """Run one device fake standalone, fed by a simulated clip, until Ctrl-C.
+    """Run one device fake standalone (or, with ``rig``, all of a clip), fed by a simulated
+    clip, until Ctrl-C.
 
-    Example: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it)
+    Examples: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it);
+    acq fake camera --port 8080 (an MJPEG network camera);
+    acq fake rig --clip C_M1_T1_01 --write-rig rig.toml (then acq record --rig rig.toml)
     """
+    if device in (FakeDevice.camera, FakeDevice.rig):
+        from cli import fake_rig_cmd
+
+        with domain_errors():
+            if device is FakeDevice.camera:
+                fake_rig_cmd.run_camera(
+                    clip, seed, clip_seconds, _size(size), host, port or 0, duration
+                )
+            else:
+                fake_rig_cmd.run_rig(
+                    clip,
+                    seed,
+                    clip_seconds,
+                    _size(size),
+                    write_rig,
+                    force_sensor,
+                    channel,
+                    dvrk_version.value,
+                    packed,
+                    duration,
+                )
+        return
     from acquisition.fakes.base import DeviceFake
     from acquisition.fakes.dvrk import DvrkFake
     from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
