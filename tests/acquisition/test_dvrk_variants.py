@@ -97,7 +97,10 @@ def test_records_ten_seconds_with_computed_jacobian_and_body_wrench(
         assert streams[topics.PSM_MEASURED_CF].startswith("absent")
         return
     wrenches = by_topic[topics.PSM_MEASURED_CF]
-    assert len(wrenches) == len(states)
+    wrench_times = {m["device_time_s"] for m in wrenches}
+    assert len(wrench_times) == len(wrenches) and wrench_times <= set(states)
+    # One per period; the session may end between a period's measured_js and its measured_cs.
+    assert set(states) - wrench_times <= {max(states)}  # type: ignore[type-var]
     worst = 0.0
     for m in wrenches:
         assert m["frame_id"] == "body"

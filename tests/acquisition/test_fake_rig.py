@@ -91,7 +91,8 @@ def _record_and_check(rig_file: Path, out: Path) -> None:
         # nominal rate over the session (more: what queued while the devices opened).
         assert counts.get(topic, 0) >= 0.7 * rate * result.elapsed_s, (topic, counts)
     assert counts[topics.PSM_JACOBIAN] == counts[topics.PSM_MEASURED_JS]
-    assert counts[topics.PSM_MEASURED_CF] == counts[topics.PSM_MEASURED_JS]
+    # One wrench per period; the session may end between a period's measured_js and measured_cs.
+    assert counts[topics.PSM_MEASURED_JS] - counts[topics.PSM_MEASURED_CF] in (0, 1)
     for topic in topics.REQUIRED_TOPICS:
         assert counts.get(topic, 0) > 0, topic
 
