@@ -25,6 +25,7 @@ import time
 import tomllib
 from collections.abc import Mapping
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, Self
@@ -32,9 +33,10 @@ from typing import Any, ClassVar, Self
 import numpy as np
 
 from acquisition.clock import HostClock
-from acquisition.drivers.base import Driver, Frame, Sample
+from acquisition.drivers.base import AnyDriver, Driver, Frame, Sample
+from acquisition.drivers.sim_camera import published_feed
 from acquisition.errors import AcquisitionError, DeviceConnectionError
-from acquisition.fakes.camera import SimCameraFeed, published_feed
+from acquisition.fakes.camera import SimCameraFeed
 from acquisition.fakes.dvrk import DvrkFake
 from acquisition.fakes.faults import FaultPlan
 from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
@@ -100,7 +102,8 @@ class SimulatedRig:
         faults: Mapping[str, FaultPlan] | None = None,
         clip: SimulatedClip | None = None,
         free_ports: bool = False,
-        measured_cf_null: bool = False,
+        dvrk_version: str = "2.4",
+        dvrk_packed: bool = False,
         fakes_process: bool = False,
     ) -> None:
         if rig.camera.driver != "sim":
@@ -114,7 +117,8 @@ class SimulatedRig:
         self.faults = dict(faults or {})
         self.free_ports = free_ports
         self.fakes_process = fakes_process
-        self.measured_cf_null = measured_cf_null
+        self.dvrk_version = dvrk_version
+        self.dvrk_packed = dvrk_packed
         self._clip = clip
         self._rig = rig
         self._stack: ExitStack | None = None
@@ -124,6 +128,45 @@ class SimulatedRig:
         self.netcan: Any = None
         self.dvrk: DvrkFake | None = None
         self.camera_feed: SimCameraFeed | None = None
+
+    @classmethod
+    def for_recording(
+        cls,
+        clip_name: ClipName,
+        seed: int,
+        rig: RigConfig,
+        image_size: tuple[int, int],
+        *,
+        duration_s: float | None,
+        free_ports: bool,
+    ) -> SimulatedRig:
+        """The simulated rig ``acq record --simulated`` records from: ``rig`` with its camera
+        made the ``sim`` driver at ``image_size`` (width, height), a clip as long as the session
+        (at most ``MAX_CLIP_SECONDS``; longer sessions loop it), the network fakes in a child
+        process. ``recording_streams`` gives the streams to record beside the rig's devices."""
+        width, height = int(image_size[0]), int(image_size[1])
+        camera = rig.camera.model_copy(
+            update={
+                "driver": "sim",
+                "source": str(rig.camera.source) if rig.camera.driver == "sim" else "simulated-rig",
+                "width": width,
+                "height": height,
+            }
+        )
+        clip_s = min(duration_s, MAX_CLIP_SECONDS) if duration_s is not None else MAX_CLIP_SECONDS
+        return cls(
+            clip_name,
+            seed,
+            rig.model_copy(update={"camera": camera}),
+            (width, height),
+            clip_seconds=max(clip_s, 1.0),
+            free_ports=free_ports,
+            fakes_process=True,
+        )
+
+    def recording_streams(self, clock: HostClock) -> dict[str, AnyDriver]:
+        """Streams recorded beside the rig's devices: the contact truth (``simulation``)."""
+        return {"simulation": self.truth_stream(clock)}
 
     @property
     def clip(self) -> SimulatedClip:
@@ -184,7 +227,8 @@ class SimulatedRig:
                 self.faults,
                 self.start_monotonic_s,
                 free_ports=self.free_ports,
-                measured_cf_null=self.measured_cf_null,
+                dvrk_version=self.dvrk_version,
+                dvrk_packed=self.dvrk_packed,
             )
             self.netft, self.dvrk = netft, dvrk
             updates.update(fake_updates)
@@ -243,7 +287,8 @@ def start_network_fakes(
     start_monotonic_s: float,
     *,
     free_ports: bool,
-    measured_cf_null: bool = False,
+    dvrk_version: str = "2.4",
+    dvrk_packed: bool = False,
 ) -> tuple[FakeNetFT | None, DvrkFake, dict[str, Any]]:
     """Start the Net F/T fake (if the rig's sensor is a Net F/T) and the dVRK fake on ``stack``;
     returns them and the rig-config updates that point the drivers at them."""
@@ -280,8 +325,9 @@ def start_network_fakes(
         port=port,
         faults=faults.get("psm"),
         start_monotonic_s=start_monotonic_s,
-        measured_cf_null=measured_cf_null,
         arm=psm.arm,
+        version=dvrk_version,
+        packed=dvrk_packed,
     )
     stack.enter_context(dvrk)
     return netft, dvrk, updates
@@ -318,7 +364,8 @@ class _FakesProcess:
             "rig": rig.rig_config.model_dump(mode="json"),
             "faults": {k: v.model_dump(mode="json") for k, v in rig.faults.items()},
             "free_ports": rig.free_ports,
-            "measured_cf_null": rig.measured_cf_null,
+            "dvrk_version": rig.dvrk_version,
+            "dvrk_packed": rig.dvrk_packed,
         }
         self._send(json.dumps(spec))
 
@@ -394,7 +441,8 @@ def _child_main() -> int:
             faults,
             float(value),
             free_ports=bool(spec["free_ports"]),
-            measured_cf_null=bool(spec["measured_cf_null"]),
+            dvrk_version=str(spec["dvrk_version"]),
+            dvrk_packed=bool(spec["dvrk_packed"]),
         )
         print(json.dumps({k: v.model_dump(mode="json") for k, v in updates.items()}), flush=True)
         while sys.stdin.readline():
@@ -406,7 +454,14 @@ if __name__ == "__main__":
     sys.exit(_child_main())
 
 
-class ContactTruthStream(Driver):
+@dataclass(frozen=True)
+class TruthStreamSettings:
+    """Settings of the contact-truth stream: only how long it may stay quiet (s)."""
+
+    silence_timeout_s: float = 0.5
+
+
+class ContactTruthStream(Driver[TruthStreamSettings]):
     """The simulated clip's true contact wrench (1 kHz, sensor frame) as a recorder stream.
 
     Not a device (not in the driver registry): a simulated session's ground truth for testing
@@ -421,7 +476,7 @@ class ContactTruthStream(Driver):
     def __init__(
         self, clip: SimulatedClip, start_monotonic_s: float, start_unix_ns: int, clock: HostClock
     ) -> None:
-        super().__init__(None, clock)
+        super().__init__(TruthStreamSettings(), clock)
         self.clip = clip
         self._start_s = start_monotonic_s
         self._start_ns = start_unix_ns

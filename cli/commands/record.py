@@ -6,13 +6,16 @@ import threading
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.live import Live
 
 from cli.errors import domain_errors, fail
+
+if TYPE_CHECKING:
+    from acquisition.fakes.faults import FaultPlan
 
 err_console = Console(stderr=True)
 
@@ -30,6 +33,15 @@ class FakeDevice(StrEnum):
     netft = "netft"
     netcan = "netcan"
     dvrk = "dvrk"
+    camera = "camera"
+    rig = "rig"
+
+
+class DvrkVersion(StrEnum):
+    """The dVRK whose streamer the fake is (2.4 added ``measured_cs``, the wrench estimate)."""
+
+    v23 = "2.3"
+    v24 = "2.4"
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -44,7 +56,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def _fault_plan(
     silence: list[str], garbage_hz: float, wrong_header_hz: float, truncate_p: float, dup_p: float
-) -> object:
+) -> FaultPlan:
     from acquisition.fakes.faults import FaultPlan, FaultWindow
 
     windows = []
@@ -92,9 +104,8 @@ def record(
     """
     from acquisition.clock import HostClock
     from acquisition.display import render_status
-    from acquisition.drivers.base import Driver
-    from acquisition.errors import SessionExistsError
-    from acquisition.recorder import Recorder, record_session
+    from acquisition.drivers.base import AnyDriver
+    from acquisition.recorder import Recorder, ensure_no_session, record_session, session_path
     from schemas.conditions import ClipName
     from schemas.rig import RigConfig, load_rig_config
     from schemas.session import RigGeometry, SimulationTruth
@@ -113,16 +124,23 @@ def record(
             raise fail("--rig is required (or --simulated for the shipped simulated rig)")
         live: Live | None = None
 
+        shown = 0
+
         def tick(recorder: Recorder) -> None:
+            nonlocal shown
             if live is not None:
                 live.update(render_status(recorder.status(), recorder.path))
+                events = recorder.events
+                for event in events[shown:]:  # silences, resumptions, notices: once each
+                    live.console.print(f"  {event}")
+                shown = len(events)
 
         def run(
             config: RigConfig,
             geometry: RigGeometry | None = None,
             truth: SimulationTruth | None = None,
             clock: HostClock | None = None,
-            extra: dict[str, Driver] | None = None,
+            extra: dict[str, AnyDriver] | None = None,
         ) -> None:
             nonlocal live
             live = None if quiet else Live(console=err_console, refresh_per_second=4)
@@ -148,7 +166,7 @@ def record(
             finally:
                 if live is not None:
                     live.stop()
-            for event in result.events:
+            for event in result.events[shown:]:
                 err_console.print(f"  {event}")
             total = sum(result.written.values())
             print(f"wrote {result.path} ({result.elapsed_s:.1f} s, {total} messages)")
@@ -158,44 +176,28 @@ def record(
                     f"dropped {s.dropped}"
                 )
 
-        target = out / f"{clip_name.name}.mcap"
-        for existing in (target, target.with_name(target.name + ".partial")):
-            if existing.exists():  # before starting any fake
-                raise SessionExistsError(f"{existing}: a session file is already there")
+        ensure_no_session(session_path(out, clip_name))  # before starting any fake
         if simulated:
             from acquisition.fakes.rig import SimulatedRig
 
-            width, height = _size(size)
-            camera = rig_config.camera.model_copy(
-                update={
-                    "driver": "sim",
-                    "source": str(rig_config.camera.source)
-                    if rig_config.camera.driver == "sim"
-                    else "simulated-rig",
-                    "width": width,
-                    "height": height,
-                }
-            )
-            rig_config = rig_config.model_copy(update={"camera": camera})
-            clip_s = min(duration, 120.0) if duration is not None else 120.0
-            with SimulatedRig(
+            simulated_rig = SimulatedRig.for_recording(
                 clip_name,
                 seed,
                 rig_config,
-                (width, height),
-                clip_seconds=max(clip_s, 1.0),
+                _size(size),
+                duration_s=duration,
                 free_ports=rig is None,
-                fakes_process=True,
-            ) as sim:
+            )
+            with simulated_rig as sim:
                 clock = HostClock()
-                contact: dict[str, Driver] = {"simulation": sim.truth_stream(clock)}
-                run(sim.rig_config, sim.clip.geometry, sim.truth, clock, contact)
+                extra = sim.recording_streams(clock)
+                run(sim.rig_config, sim.clip.geometry, sim.truth, clock, extra)
         else:
             run(rig_config)
 
 
 def fake(
-    device: Annotated[FakeDevice, typer.Argument(help="netft, netcan or dvrk.")],
+    device: Annotated[FakeDevice, typer.Argument(help="netft, netcan, dvrk, camera or rig.")],
     clip: Annotated[str, typer.Option("--clip", help="Clip whose simulation feeds it.")] = (
         "C_M1_T1_01"
     ),
@@ -226,16 +228,57 @@ def fake(
     truncate_p: Annotated[float, typer.Option("--truncate-p", min=0.0, max=1.0)] = 0.0,
     duplicate_p: Annotated[float, typer.Option("--duplicate-p", min=0.0, max=1.0)] = 0.0,
     clip_seconds: Annotated[float, typer.Option("--clip-seconds", min=1.0)] = 120.0,
+    dvrk_version: Annotated[
+        DvrkVersion,
+        typer.Option("--dvrk-version", help="dvrk: the streamer of dVRK 2.3 or 2.4 (measured_cs)."),
+    ] = DvrkVersion.v24,
+    packed: Annotated[
+        bool, typer.Option("--packed", help="dvrk: all commands in one datagram (before 2022).")
+    ] = False,
     duration: Annotated[
         float | None, typer.Option("--duration", help="Stop after S seconds (else Ctrl-C).")
     ] = None,
+    size: Annotated[
+        str, typer.Option("--size", help="camera, rig: camera WIDTHxHEIGHT.")
+    ] = "960x540",
+    write_rig: Annotated[
+        Path | None, typer.Option("--write-rig", help="rig: write the rig TOML here.")
+    ] = None,
+    force_sensor: Annotated[
+        str, typer.Option("--force-sensor", help="rig: netft, or netcan (on --channel vcan).")
+    ] = "netft",
 ) -> None:
-    """Run one device fake standalone, fed by a simulated clip, until Ctrl-C.
+    """Run one device fake standalone (or, with ``rig``, all of a clip), fed by a simulated
+    clip, until Ctrl-C.
 
-    Example: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it)
+    Examples: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it);
+    acq fake camera --port 8080 (an MJPEG network camera);
+    acq fake rig --clip C_M1_T1_01 --write-rig rig.toml (then acq record --rig rig.toml)
     """
+    if device in (FakeDevice.camera, FakeDevice.rig):
+        from cli import fake_rig_cmd
+
+        with domain_errors():
+            if device is FakeDevice.camera:
+                fake_rig_cmd.run_camera(
+                    clip, seed, clip_seconds, _size(size), host, port or 0, duration
+                )
+            else:
+                fake_rig_cmd.run_rig(
+                    clip,
+                    seed,
+                    clip_seconds,
+                    _size(size),
+                    write_rig,
+                    force_sensor,
+                    channel,
+                    dvrk_version.value,
+                    packed,
+                    duration,
+                )
+        return
+    from acquisition.fakes.base import DeviceFake
     from acquisition.fakes.dvrk import DvrkFake
-    from acquisition.fakes.faults import FaultPlan
     from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
     from acquisition.sim import simulate_clip
     from schemas.conditions import ClipName
@@ -243,8 +286,6 @@ def fake(
 
     with domain_errors():
         plan = _fault_plan(silence or [], garbage_hz, wrong_header_hz, truncate_p, duplicate_p)
-        if not isinstance(plan, FaultPlan):
-            raise TypeError("fault plan")
         clip_name = ClipName.parse(clip)
         config = load_rig_config(rig) if rig is not None else None
         print(f"simulating {clip_name.name} ({clip_seconds:g} s, seed {seed}) ...")
@@ -254,8 +295,19 @@ def fake(
             dest = port or (config.psm.port if config else 48051)
             target = host if config is None else config.psm.bind_host
             target = "127.0.0.1" if target in ("0.0.0.0", "") else target
-            running: object = DvrkFake(sim, host=target, port=dest, faults=plan)
-            what = f"dVRK streamer fake sending to udp://{target}:{dest} at 200 Hz"
+            running: DeviceFake = DvrkFake(
+                sim,
+                host=target,
+                port=dest,
+                faults=plan,
+                version=dvrk_version.value,
+                packed=packed,
+            )
+            form = "packed" if packed else "one datagram per command"
+            what = (
+                f"dVRK {dvrk_version.value} streamer fake sending to udp://{target}:{dest} at "
+                f"200 Hz ({form})"
+            )
         elif device is FakeDevice.netft:
             fs = config.force_sensor if config else None
             ports = (
@@ -283,7 +335,7 @@ def fake(
                 wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
             )
             what = f"Net CANbus fake on {interface}/{channel}"
-        with running:  # type: ignore[attr-defined]
+        with running:
             if isinstance(running, FakeNetFT):
                 what = (
                     f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
