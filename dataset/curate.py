@@ -599,12 +599,13 @@ EventSink = Callable[[CurationEvent], None]
 
 
 def resolve_sessions_root(manifest: SplitManifest, manifest_path: Path) -> Path:
-    """The manifest's sessions root: as given if it exists, else beside the manifest."""
+    """The manifest's sessions root: an absolute path as given, a relative one against the
+    manifest's own folder (never the working directory, so a run from elsewhere reads the same
+    sessions)."""
     root = Path(manifest.sessions_root)
-    if root.is_absolute() or root.exists():
+    if root.is_absolute():
         return root
-    beside = manifest_path.parent / root
-    return beside if beside.exists() else root
+    return manifest_path.parent / root
 
 
 def plan_jobs(

@@ -27,6 +27,10 @@ def load_json_model(path: Path, model: type[M], what: str) -> M:
         raw = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SchemaError(f"{path}: cannot read {what}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise SchemaError(
+            f"{path}: {what} is not UTF-8 text (byte {exc.start}: {exc.reason})"
+        ) from exc
     try:
         return model.model_validate(json.loads(raw))
     except json.JSONDecodeError as exc:

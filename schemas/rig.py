@@ -161,6 +161,10 @@ def load_rig_config(path: Path) -> RigConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise RigConfigError(f"{path}: cannot read rig configuration: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise RigConfigError(
+            f"{path}: rig configuration is not UTF-8 text (byte {exc.start}: {exc.reason})"
+        ) from exc
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
