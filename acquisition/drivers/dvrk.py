@@ -22,18 +22,22 @@ body/jacobian       ``/PSM/body/jacobian``         ``Jacobian`` (6×6, row-major
 What it tolerates (all counted as rejected, never raised): bytes that are not JSON, JSON that
 is not one object, payloads of a known command with missing or ill-shaped fields, and per
 command a ``Timestamp`` not later than the last one accepted (a duplicated or out-of-order
-datagram). Unknown commands and unknown keys are ignored without counting. ``null`` fields
-become empty lists (efforts) or ``None`` (timestamps).
+datagram). A ``Timestamp`` that jumps more than ``MAX_JUMP_S`` is held until the next
+datagrams of that command decide (``acquisition.drivers.sequence``): an outlier they refute
+is rejected, a restart they confirm is followed and logged. Unknown commands and unknown keys
+are ignored without counting. ``null`` fields become empty lists (efforts) or ``None``
+(timestamps).
 
 A bare matrix payload of ``body/jacobian`` (cisst serialises a ``vctDoubleMat`` without a
-timestamp) has no device time; a datagram byte-identical to the previous one of that command is
-then taken as a duplicate. Where a layout fact is *unverified* (PROTOCOLS.md), it is decided
-in one function of this module (``parse_payload``).
+timestamp) has no device time, so nothing tells a repeat from a still arm: every one is kept
+(duplicates are decided by device time only, never by equal values). Where a layout fact is
+*unverified* (PROTOCOLS.md), it is decided in one function of this module (``parse_payload``).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import select
 import socket
@@ -44,10 +48,19 @@ from typing import Any
 
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
+from acquisition.drivers.sequence import SequenceTracker
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
 from schemas.messages import Jacobian, JointState, Message, PoseSample, TwistSample, WrenchSample
 from schemas.rig import DvrkSettings
+
+log = logging.getLogger(__name__)
+
+#: Largest advance of a command's ``Timestamp`` taken as the same stream (s); a longer jump
+#: waits for the next datagrams to confirm it.
+MAX_JUMP_S = 1.0
+#: Datagrams of one command that must agree with a jump before it is followed.
+CONFIRM_DATAGRAMS = 3
 
 #: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
 MAX_DATAGRAM_BYTES = 65536
@@ -81,7 +94,10 @@ def _floats(value: Any, what: str, length: int | None = None) -> list[float]:
     elif isinstance(value, list) and all(
         isinstance(v, int | float) and not isinstance(v, bool) for v in value
     ):
-        out = [float(v) for v in value]
+        try:
+            out = [float(v) for v in value]
+        except OverflowError:
+            raise PayloadError(f"{what}: a number too large for a float") from None
     else:
         raise PayloadError(f"{what}: expected a list of numbers, got {type(value).__name__}")
     if length is not None and len(out) != length:
@@ -95,9 +111,15 @@ def _timestamp(payload: dict[str, Any]) -> float | None:
     value = payload.get("Timestamp")
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise PayloadError(f"Timestamp: expected a number, got {value!r}")
-    return float(value)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PayloadError(f"Timestamp: expected a number, got {type(value).__name__}")
+    try:
+        stamp = float(value)
+    except OverflowError:
+        raise PayloadError("Timestamp: a number too large for a float") from None
+    if not math.isfinite(stamp):
+        raise PayloadError(f"Timestamp: not finite ({stamp})")
+    return stamp
 
 
 def _valid(payload: dict[str, Any]) -> bool:
@@ -287,6 +309,8 @@ class ParseResult:
     rejected: int = 0
     dropped: int = 0
     ignored: int = 0
+    failed: int = 0
+    """Datagrams on which the parser itself failed (a bug; also counted in ``rejected``)."""
 
 
 class StreamerParser:
@@ -298,12 +322,32 @@ class StreamerParser:
 
     def __init__(self, rate_hz: float = 200.0) -> None:
         self.rate_hz = rate_hz
-        self._last_time: dict[str, float] = {}
-        self._last_bytes: dict[str, bytes] = {}
+        self._trackers: dict[str, SequenceTracker[Message]] = {}
         self._cf_seen = False
 
+    def tracker(self, command: str) -> SequenceTracker[Message]:
+        """The ``Timestamp`` tracker of one command (created on first use)."""
+        tracker = self._trackers.get(command)
+        if tracker is None:
+            tracker = SequenceTracker(
+                step=1.0 / self.rate_hz,
+                max_jump=MAX_JUMP_S,
+                confirm=CONFIRM_DATAGRAMS,
+                name=f"sawSocketStreamer {command} Timestamp",
+            )
+            self._trackers[command] = tracker
+        return tracker
+
     def parse(self, datagram: bytes) -> ParseResult:
-        """Parse one datagram (never raises)."""
+        """Parse one datagram (never raises: a failure of the parser itself costs this one
+        datagram, counted as rejected and ``failed``, and is logged)."""
+        try:
+            return self._parse(datagram)
+        except Exception:
+            log.exception("sawSocketStreamer: parser failed on a %d-byte datagram", len(datagram))
+            return ParseResult(rejected=1, failed=1)
+
+    def _parse(self, datagram: bytes) -> ParseResult:
         result = ParseResult()
         try:
             decoded = json.loads(datagram)
@@ -317,12 +361,10 @@ class StreamerParser:
             if command not in COMMAND_TOPICS:
                 result.ignored += 1
                 continue
-            self._parse_command(command, payload, datagram, result)
+            self._parse_command(command, payload, result)
         return result
 
-    def _parse_command(
-        self, command: str, payload: Any, datagram: bytes, result: ParseResult
-    ) -> None:
+    def _parse_command(self, command: str, payload: Any, result: ParseResult) -> None:
         try:
             message = parse_payload(command, payload)
         except (PayloadError, ValueError, TypeError, OverflowError):
@@ -332,21 +374,20 @@ class StreamerParser:
             return
         device_time = getattr(message, "device_time_s", None)
         if device_time is None:
-            # No timestamp (a bare Jacobian matrix): only a byte-identical repeat is stale.
-            if self._last_bytes.get(command) == datagram:
-                result.rejected += 1
-                return
-            self._last_bytes[command] = datagram
-        else:
-            last = self._last_time.get(command)
-            if last is not None:
-                if device_time <= last:
-                    result.rejected += 1
-                    return
-                gap = (device_time - last) * self.rate_hz
-                if gap > 1.5 and not (command == "measured_cs" and self._cf_seen):
-                    result.dropped += round(gap) - 1
-            self._last_time[command] = device_time
+            # No timestamp (a bare Jacobian matrix): nothing to order by, so it is kept.
+            self._deliver(command, message, result)
+            return
+        tracker = self.tracker(command)
+        stats = tracker.stats
+        before = stats.stale + stats.outliers
+        released = tracker.push(device_time, message)
+        result.rejected += stats.stale + stats.outliers - before
+        for accepted in released:
+            if not (command == "measured_cs" and self._cf_seen):
+                result.dropped += accepted.missed
+            self._deliver(command, accepted.item, result)
+
+    def _deliver(self, command: str, message: Message, result: ParseResult) -> None:
         if command == "body/measured_cf":
             self._cf_seen = True
         elif command == "measured_cs" and self._cf_seen:

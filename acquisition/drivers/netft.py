@@ -10,9 +10,14 @@ What the wire may do and what the driver does about it:
 
 - a datagram that is not a non-zero multiple of 36 bytes: counted in ``counters.rejected``;
 - a record whose ``ft_sequence`` does not advance (duplicate, out of order): rejected;
-- a jump in ``rdt_sequence``: the missing records are added to ``counters.dropped``;
+- a gap in ``rdt_sequence``: the missing records are added to ``counters.dropped``;
+- either counter jumping (``ft_sequence`` by more than ``MAX_JUMP_COUNTS``, ``rdt_sequence``
+  by as much or backwards): the record is held until the records after it decide
+  (``acquisition.drivers.sequence``). Carried on from the old line, it was an outlier
+  (rejected, ``outliers``); confirmed by ``buffer_size + 2`` records (more than one datagram),
+  it was a restart (followed, ``sequence_restarts``, logged). Both counters wrap at 2³²;
 - ``rdt_sequence`` starting over while ``ft_sequence`` advances: a new stream (after a
-  restart), records missed before its first one are counted as dropped;
+  restart request), confirmed as above; records missed before its first one count as dropped;
 - status bit 31: the record is kept, its status says so, and ``error_records`` counts it;
 - silence longer than ``silence_timeout_s``: the start request is sent again every
   ``silence_timeout_s`` until data comes back (``restarts`` counts them).
@@ -32,6 +37,7 @@ from typing import ClassVar
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
 from acquisition.drivers.rdt import (
+    MAX_RATE_HZ,
     CalInfoRequest,
     CalInfoResponse,
     NetFTConfig,
@@ -43,6 +49,7 @@ from acquisition.drivers.rdt import (
     torque_scale_to_nm,
     unpack_datagram,
 )
+from acquisition.drivers.sequence import UINT32, SequenceTracker
 from acquisition.errors import AcquisitionError, DeviceConnectionError, DeviceError
 from schemas.messages import WrenchSample
 from schemas.rig import NetFTSettings
@@ -54,8 +61,12 @@ CALIBRATION_TIMEOUT_S = 1.0
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 """UDP receive buffer asked of the OS: about 0.5 s of 7 kHz real-time datagrams."""
 MAX_DATAGRAMS_PER_READ = 256
-_MASK32 = 0xFFFFFFFF
-_HALF32 = 1 << 31
+MAX_JUMP_COUNTS = MAX_RATE_HZ
+"""Largest advance of either counter taken as the same stream: 1 s at the sensor's highest
+internal rate (``ft_sequence`` counts internal samples, which may outpace RDT records)."""
+
+_Held = tuple[RdtRecord, int]
+"""A record and its host receive time, UNIX ns, while the sequence trackers hold it."""
 
 XML_PATH = "/netftapi2.xml"
 SETTINGS_PATH = "/comm.cgi"
@@ -81,8 +92,7 @@ class NetFTDriver(Driver):
         self._rate_hz = float(settings.rate_hz)
         self._buffer_size = settings.buffer_size
         self._silence_s = settings.silence_timeout_s
-        self._last_rdt: int | None = None
-        self._last_ft: int | None = None
+        self._ft_track, self._rdt_track = self._trackers(settings.buffer_size)
         self._last_data_s = 0.0
         self._last_start_s = 0.0
         self._restarts = 0
@@ -120,6 +130,16 @@ class NetFTDriver(Driver):
     def restarts(self) -> int:
         """Start requests re-sent because the device fell silent."""
         return self._restarts
+
+    @property
+    def outliers(self) -> int:
+        """Records whose counters jumped and that the records after them refuted (rejected)."""
+        return self._ft_track.stats.outliers + self._rdt_track.stats.outliers
+
+    @property
+    def sequence_restarts(self) -> int:
+        """Counter jumps the records after them confirmed (followed: a device restart)."""
+        return self._ft_track.stats.restarts + self._rdt_track.stats.restarts
 
     @property
     def error_records(self) -> int:
@@ -224,6 +244,7 @@ class NetFTDriver(Driver):
         self._calibration = (XML_ATTACHMENT, raw)
         self._rate_hz = float(config.rate_hz)
         self._buffer_size = config.buffer_size
+        self._ft_track, self._rdt_track = self._trackers(self._buffer_size)
 
     def _parse_xml(self, raw: bytes) -> NetFTConfig:
         try:
@@ -320,44 +341,66 @@ class NetFTDriver(Driver):
             out.extend(self.parse_datagram(data, self.clock.now_ns()))
         return out
 
+    def _trackers(self, buffer_size: int) -> tuple[SequenceTracker[_Held], SequenceTracker[_Held]]:
+        """Sequence trackers of ``ft_sequence`` (order, duplicates) and ``rdt_sequence`` (gaps).
+
+        A jump is confirmed only by more records than one datagram holds, so one bogus
+        datagram can never confirm itself. ``rdt_sequence`` has no stale window: the sensor's
+        counter already rejected repeats, so ``rdt_sequence`` going back is a new stream."""
+        confirm = buffer_size + 2
+        where = self.describe()
+        ft: SequenceTracker[_Held] = SequenceTracker(
+            step=1,
+            max_jump=MAX_JUMP_COUNTS,
+            confirm=confirm,
+            modulus=UINT32,
+            name=f"{where} ft_sequence",
+        )
+        rdt: SequenceTracker[_Held] = SequenceTracker(
+            step=1,
+            max_jump=MAX_JUMP_COUNTS,
+            confirm=confirm,
+            modulus=UINT32,
+            stale_window=0,
+            remember=0,
+            name=f"{where} rdt_sequence",
+        )
+        return ft, rdt
+
+    def _rejections(self) -> int:
+        ft, rdt = self._ft_track.stats, self._rdt_track.stats
+        return ft.stale + ft.outliers + rdt.stale + rdt.outliers
+
     def parse_datagram(self, data: bytes, host_time_ns: int) -> list[Sample]:
         """Samples of one datagram received at ``host_time_ns``, updating the counters and the
-        sequence checks; malformed input is counted as rejected, never raised."""
+        sequence checks; malformed input is counted as rejected, never raised. Records held
+        while a jump awaits its verdict come out (with their own receive times) once the
+        records after them confirm it, or count as rejected once they refute it."""
         out: list[Sample] = []
         try:
             records = unpack_datagram(data)
         except RdtDecodeError:
             self.counters.add(rejected=1)
             return out
-        received = rejected = dropped = 0
+        before = self._rejections()
+        dropped = 0
         for record in records:
-            verdict = self._sequence_check(record)
-            if verdict < 0:
-                rejected += 1
-                continue
-            dropped += verdict
-            received += 1
-            out.append(self._sample(record, host_time_ns))
-        if received:
+            for checked in self._ft_track.push(record.ft_sequence, (record, host_time_ns)):
+                rdt = checked.item[0].rdt_sequence
+                for accepted in self._rdt_track.push(rdt, checked.item):
+                    dropped += accepted.missed
+                    r, received_ns = accepted.item
+                    if accepted.restart and accepted.advance < 0 and r.rdt_sequence:
+                        # A new RDT stream counts from 1: what came before its first record
+                        # was missed.
+                        dropped += min(r.rdt_sequence - 1, MAX_JUMP_COUNTS)
+                    out.append(self._sample(r, received_ns))
+        if out:
             self._last_data_s = time.monotonic()
             self._silent = False
-        self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        rejected = self._rejections() - before
+        self.counters.add(received=len(out), rejected=rejected, dropped=dropped)
         return out
-
-    def _sequence_check(self, r: RdtRecord) -> int:
-        """-1 to reject the record, else how many records went missing before it."""
-        last_rdt, last_ft = self._last_rdt, self._last_ft
-        if last_rdt is None or last_ft is None:
-            missed = 0
-        else:
-            d_ft = (r.ft_sequence - last_ft) & _MASK32
-            if d_ft == 0 or d_ft >= _HALF32:
-                return -1  # a duplicate or a late record: the sensor's counter did not advance
-            d_rdt = (r.rdt_sequence - last_rdt) & _MASK32
-            # rdt_sequence going back while ft_sequence advances: a new stream (restart).
-            missed = d_rdt - 1 if 0 < d_rdt < _HALF32 else max(0, r.rdt_sequence - 1)
-        self._last_rdt, self._last_ft = r.rdt_sequence, r.ft_sequence
-        return missed
 
     def _sample(self, r: RdtRecord, host_time_ns: int) -> Sample:
         c = r.counts

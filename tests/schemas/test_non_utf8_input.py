@@ -24,17 +24,17 @@ def binary(tmp_path: Path) -> Path:
 
 
 def test_a_binary_manifest_is_one_error_naming_the_file(binary: Path) -> None:
-    with pytest.raises(SchemaError, match="blob.bin: manifest is not UTF-8"):
+    with pytest.raises(SchemaError, match=r"blob\.bin: manifest is not UTF-8"):
         load_manifest(binary)
 
 
 def test_a_binary_info_json_is_one_error_naming_the_file(binary: Path) -> None:
-    with pytest.raises(SchemaError, match="blob.bin: dataset info is not UTF-8"):
+    with pytest.raises(SchemaError, match=r"blob\.bin: dataset info is not UTF-8"):
         load_dataset_info(binary)
 
 
 def test_a_binary_rig_toml_is_one_error_naming_the_file(binary: Path) -> None:
-    with pytest.raises(RigConfigError, match="blob.bin: rig configuration is not UTF-8"):
+    with pytest.raises(RigConfigError, match=r"blob\.bin: rig configuration is not UTF-8"):
         load_rig_config(binary)
 
 

@@ -186,12 +186,17 @@ def test_timestamps_are_tracked_per_command() -> None:
     assert parser.parse(datagram("setpoint_js", JS)).messages  # same stamp, other command
 
 
-def test_bare_jacobian_duplicate_is_rejected() -> None:
+def test_an_identical_jacobian_is_kept_duplicates_go_by_device_time_only() -> None:
     parser = StreamerParser()
-    data = datagram("body/jacobian", [[1.0] * 6] * 6)
-    assert parser.parse(data).messages
-    assert parser.parse(data).rejected == 1
-    assert parser.parse(datagram("body/jacobian", [[2.0] * 6] * 6)).messages
+    data = datagram("body/jacobian", [[1.0] * 6] * 6)  # a still arm: the same matrix again
+    results = [parser.parse(data) for _ in range(3)]
+    assert [len(r.messages) for r in results] == [1, 1, 1]
+    assert sum(r.rejected for r in results) == 0
+    stamped = {"Jacobian": [[1.0] * 6] * 6, "Timestamp": 4.0}
+    assert parser.parse(datagram("body/jacobian", stamped)).messages
+    assert parser.parse(datagram("body/jacobian", {**stamped, "Timestamp": 4.005})).messages
+    repeat = parser.parse(datagram("body/jacobian", {**stamped, "Timestamp": 4.005}))
+    assert repeat.rejected == 1 and not repeat.messages  # same device time: a duplicate
 
 
 def test_measured_cs_fills_in_only_while_measured_cf_is_null() -> None:

@@ -393,7 +393,9 @@ def test_any_bytes_are_parsed_or_counted_as_rejected(data: bytes) -> None:
     if len(data) % 36 or not data or len(data) > 40 * 36:
         assert (received, rejected) == (0, 1)
     else:
-        assert received + rejected == len(data) // 36
+        # Records whose counters jumped are held until later records decide.
+        held = driver._ft_track.pending + driver._rdt_track.pending
+        assert received + rejected + held == len(data) // 36
     assert dropped >= 0
 
 
@@ -408,8 +410,12 @@ def test_sequence_rules_on_hand_made_datagrams() -> None:
     assert parse(pack_datagram([_record(2, 11)]), 0) == []  # duplicate
     assert parse(pack_datagram([_record(1, 10)]), 0) == []  # out of order
     assert len(parse(pack_datagram([_record(6, 15)]), 0)) == 1  # gap of 3
-    assert len(parse(pack_datagram([_record(3, 40)]), 0)) == 1  # a new stream: 2 missed
-    sample = parse(pack_datagram([_record(4, 41, STATUS_ERROR_BIT | 5)]), 0)[0]
-    assert wrench(sample).status == STATUS_ERROR_BIT | 5
-    assert driver.counters.snapshot() == (5, 2, 3 + 2)
+    # A new stream (rdt_sequence back to 3, 2 missed): held until 3 records confirm it.
+    assert parse(pack_datagram([_record(3, 40)]), 0) == []
+    assert parse(pack_datagram([_record(4, 41, STATUS_ERROR_BIT | 5)]), 0) == []
+    released = parse(pack_datagram([_record(5, 42)]), 0)
+    assert [s.sequence for s in released] == [3, 4, 5]
+    assert wrench(released[1]).status == STATUS_ERROR_BIT | 5
+    assert driver.counters.snapshot() == (6, 2, 3 + 2)
     assert driver.error_records == 1
+    assert driver.sequence_restarts == 1 and driver.outliers == 0

@@ -113,7 +113,11 @@ def test_bad_datagrams_are_rejected_one_for_one(
     injected = getattr(fake.injector.counts, count)
     assert injected > 0
     received, rejected, _ = driver.counters.snapshot()
-    assert rejected == injected
+    # A bare Jacobian has no device time: its repeat is kept (equal values are no proof).
+    jacobians = [s.message for s in samples if s.topic == topics.PSM_JACOBIAN]
+    kept_repeats = sum(a == b for a, b in itertools.pairwise(jacobians))
+    assert rejected + kept_repeats == injected
+    assert kept_repeats == 0 or count == "duplicated"
     assert received == len(samples)
     stamps = [s.message.device_time_s for s in samples if s.topic == topics.PSM_MEASURED_JS]
     assert stamps == sorted(set(stamps))  # no duplicate reached the output
