@@ -315,6 +315,9 @@ class NetFTConfig:
             root = ET.fromstring(data)
         except ET.ParseError as exc:
             raise RdtDecodeError(f"netftapi2.xml: not XML: {exc}") from exc
+        except (LookupError, ValueError) as exc:
+            # An unknown or unusable encoding in the XML declaration (``encoding="utf-9"``).
+            raise RdtDecodeError(f"netftapi2.xml: unreadable encoding: {exc}") from exc
         if root.tag != "netft":
             raise RdtDecodeError(f"netftapi2.xml: root element <{root.tag}>, expected <netft>")
         text: dict[str, str] = {}

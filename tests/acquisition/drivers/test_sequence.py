@@ -165,6 +165,6 @@ def test_dvrk_an_absurd_timestamp_is_a_counted_rejection_not_an_overflow() -> No
     parser = StreamerParser(rate_hz=200.0)
     assert parser.parse(js(1.0)).messages
     for stamp in (1e308, -1e308, 10**400):
-        result = parser.parse(js(stamp))  # type: ignore[arg-type]
+        result = parser.parse(js(stamp))
         assert not result.messages and result.failed == 0
     assert parser.parse(js(1.005)).messages
