@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
 from enum import StrEnum
@@ -84,6 +85,22 @@ def record(
     size: Annotated[str, typer.Option("--size", help="Simulated camera WIDTHxHEIGHT.")] = "960x540",
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated clip.")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="No live display.")] = False,
+    silence: Annotated[
+        list[str] | None,
+        typer.Option("--silence", help="--simulated: START:DURATION s of silence."),
+    ] = None,
+    garbage_hz: Annotated[float, typer.Option("--garbage-hz", min=0.0)] = 0.0,
+    wrong_header_hz: Annotated[float, typer.Option("--wrong-header-hz", min=0.0)] = 0.0,
+    truncate_p: Annotated[float, typer.Option("--truncate-p", min=0.0, max=1.0)] = 0.0,
+    duplicate_p: Annotated[float, typer.Option("--duplicate-p", min=0.0, max=1.0)] = 0.0,
+    fault_device: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--fault-device",
+            help="--simulated: which fakes the faults hit (force_sensor, psm, camera; "
+            "default force_sensor and psm).",
+        ),
+    ] = None,
 ) -> None:
     """Record one session (force sensor, PSM, camera) into OUT/CLIP.mcap until Ctrl-C,
     SIGTERM or --duration.
@@ -100,6 +117,20 @@ def record(
     from schemas.session import RigGeometry, SimulationTruth
 
     with domain_errors():
+        from acquisition.fakes.faults import FaultPlan
+
+        faults: dict[str, FaultPlan] = {}
+        wanted = [silence, garbage_hz, wrong_header_hz, truncate_p, duplicate_p, fault_device]
+        if any(wanted) and not simulated:
+            raise fail("fault options (--silence, --garbage-hz, ...) need --simulated")
+        if simulated and any(wanted[:5]):
+            plan = _fault_plan(silence or [], garbage_hz, wrong_header_hz, truncate_p, duplicate_p)
+            if not isinstance(plan, FaultPlan):
+                raise TypeError("fault plan")
+            for role in fault_device or ["force_sensor", "psm"]:
+                if role not in ("force_sensor", "psm", "camera"):
+                    raise fail(f"--fault-device {role!r}: expected force_sensor, psm or camera")
+                faults[role] = plan
         clip_name = ClipName.parse(clip)
         if rig is not None:
             rig_config = load_rig_config(rig)
@@ -186,6 +217,7 @@ def record(
                 clip_seconds=max(clip_s, 1.0),
                 free_ports=rig is None,
                 fakes_process=True,
+                faults=faults,
             ) as sim:
                 clock = HostClock()
                 contact: dict[str, Driver] = {"simulation": sim.truth_stream(clock)}
@@ -209,7 +241,9 @@ def fake(
     ] = None,
     http_port: Annotated[int, typer.Option("--http-port", help="netft HTTP port.")] = 49180,
     tcp_port: Annotated[int, typer.Option("--tcp-port", help="netft TCP port.")] = 49151,
-    rate: Annotated[int, typer.Option("--rate", help="netft RDT rate, Hz (≤ 7000).")] = 1000,
+    rate: Annotated[
+        int, typer.Option("--rate", min=1, max=7000, help="netft RDT rate, Hz (1 to 7000).")
+    ] = 1000,
     channel: Annotated[str, typer.Option("--channel", help="netcan CAN channel.")] = "vcan0",
     interface: Annotated[
         str,
@@ -283,21 +317,33 @@ def fake(
                 wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
             )
             what = f"Net CANbus fake on {interface}/{channel}"
-        with running:  # type: ignore[attr-defined]
-            if isinstance(running, FakeNetFT):
-                what = (
-                    f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
-                    f"{running.http_port}, TCP calibration {running.tcp_port}, {rate} Hz"
-                )
-            print(f"{what}; Ctrl-C to stop", flush=True)
-            t0 = time.monotonic()
-            try:
-                while not stop.wait(0.2):
-                    if duration is not None and time.monotonic() - t0 >= duration:
-                        break
-            except KeyboardInterrupt:
-                pass
-        print("stopped")
+        # SIGTERM stops the fake as Ctrl-C does: sockets closed, "stopped", exit 0.
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
+        try:
+            with running:  # type: ignore[attr-defined]
+                shown_rate = running.rate_hz if isinstance(running, FakeNetFT) else None
+                if isinstance(running, FakeNetFT):
+                    what = (
+                        f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
+                        f"{running.http_port}, TCP calibration {running.tcp_port}, "
+                        f"{shown_rate} Hz"
+                    )
+                print(f"{what}; Ctrl-C to stop", flush=True)
+                t0 = time.monotonic()
+                try:
+                    while not stop.wait(0.2):
+                        if isinstance(running, FakeNetFT) and running.rate_hz != shown_rate:
+                            shown_rate = running.rate_hz  # a client wrote comrdtrate
+                            print(f"Net F/T fake now at {shown_rate} Hz", flush=True)
+                        if duration is not None and time.monotonic() - t0 >= duration:
+                            break
+                except KeyboardInterrupt:
+                    pass
+        finally:
+            if main:
+                signal.signal(signal.SIGTERM, previous)
+        print("stopped", flush=True)
 
 
 def recover(
