@@ -211,6 +211,13 @@ class SequenceTracker(Generic[T]):
             first,
             len(line.held),
         )
+        if old is not None and self._advance(old, first) < 0:
+            # The line was behind: what was released ahead of it was bogus, and a genuine
+            # record reaching those positions later is no duplicate of it.
+            self._recent = deque(
+                (p for p in self._recent if self._advance(line.last, p) <= 0),
+                maxlen=self._recent.maxlen,
+            )
         out: list[Accepted[T]] = []
         previous = old if old is not None else first
         for i, (item, position) in enumerate(line.held):

@@ -168,3 +168,11 @@ def test_dvrk_an_absurd_timestamp_is_a_counted_rejection_not_an_overflow() -> No
         result = parser.parse(js(stamp))
         assert not result.messages and result.failed == 0
     assert parser.parse(js(1.005)).messages
+
+
+def test_a_small_bogus_jump_ahead_costs_no_genuine_record() -> None:
+    t = tracker()
+    # 20 lands on a genuine position the stream reaches later: that record is still kept.
+    assert feed(t, [1, 2, 3, 20, 4, 5, 6]) == [1, 2, 3, 20, 4, 5, 6]
+    assert feed(t, list(range(7, 25))) == list(range(7, 25))
+    assert t.stats.stale == 0 and t.stats.restarts == 1
