@@ -61,6 +61,9 @@ log = logging.getLogger(__name__)
 MAX_JUMP_S = 1.0
 #: Datagrams of one command that must agree with a jump before it is followed.
 CONFIRM_DATAGRAMS = 3
+#: A confirmed forward jump up to this long (s) is a silence: its periods count as dropped.
+#: Longer, the streamer's clock is taken to have been reset.
+MAX_SILENCE_S = 3600.0
 
 #: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
 MAX_DATAGRAM_BYTES = 65536
@@ -333,6 +336,7 @@ class StreamerParser:
                 step=1.0 / self.rate_hz,
                 max_jump=MAX_JUMP_S,
                 confirm=CONFIRM_DATAGRAMS,
+                max_gap=MAX_SILENCE_S,
                 name=f"sawSocketStreamer {command} Timestamp",
             )
             self._trackers[command] = tracker

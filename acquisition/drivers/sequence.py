@@ -89,7 +89,10 @@ class SequenceTracker(Generic[T]):
     most ``stale_window`` (default ``max_jump``) counts as stale when refuted, any other as an
     outlier (0 for a counter that only goes back when its stream starts over). ``remember``
     released positions are kept to reject replays (0: none, for a counter that another
-    tracker already guards against replays and that starts over from 1).
+    tracker already guards against replays and that starts over from 1). A confirmed jump
+    forward by at most ``max_gap`` counts the records it skipped as missed (the device went on
+    while nothing arrived: a silence); further, or backwards, it is a restart and nothing
+    knowable was missed. ``max_gap`` defaults to half the modulus of a counter, 0 otherwise.
     """
 
     def __init__(
@@ -101,6 +104,7 @@ class SequenceTracker(Generic[T]):
         modulus: int | None = None,
         stale_window: float | None = None,
         remember: int = RECENT,
+        max_gap: float | None = None,
         name: str = "stream",
     ) -> None:
         if step <= 0 or max_jump < step or confirm < 2:
@@ -108,6 +112,9 @@ class SequenceTracker(Generic[T]):
         self.step = step
         self.max_jump = max_jump
         self.stale_window = max_jump if stale_window is None else stale_window
+        if max_gap is None:
+            max_gap = modulus // 2 if modulus is not None else 0.0
+        self.max_gap = max_gap
         self.confirm = confirm
         self.modulus = modulus
         self.name = name
@@ -225,9 +232,9 @@ class SequenceTracker(Generic[T]):
             if i:
                 out.append(Accepted(item, self._missed(advance), advance=advance))
             else:
-                # A counter that jumped forward skipped that many records; a clock that jumped,
-                # or anything that went back, restarted: nothing knowable was missed.
-                skipped = self._missed(advance) if self.modulus is not None and advance > 0 else 0
+                # A forward jump within max_gap skipped that many records (a silence); a
+                # longer one, or one back, is a restart: nothing knowable was missed.
+                skipped = self._missed(advance) if 0 < advance <= self.max_gap else 0
                 out.append(Accepted(item, skipped, restart=True, advance=advance))
             previous = position
             self._release(position)

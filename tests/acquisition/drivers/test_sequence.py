@@ -176,3 +176,12 @@ def test_a_small_bogus_jump_ahead_costs_no_genuine_record() -> None:
     assert feed(t, [1, 2, 3, 20, 4, 5, 6]) == [1, 2, 3, 20, 4, 5, 6]
     assert feed(t, list(range(7, 25))) == list(range(7, 25))
     assert t.stats.stale == 0 and t.stats.restarts == 1
+
+
+def test_dvrk_a_long_silence_is_followed_and_its_periods_count_as_dropped() -> None:
+    parser = StreamerParser(rate_hz=200.0)
+    before = [parser.parse(js(10.0 + i / 200)) for i in range(20)]
+    after = [parser.parse(js(12.095 + i / 200)) for i in range(20)]  # 2 s of nothing
+    assert sum(len(r.messages) for r in [*before, *after]) == 40
+    assert sum(r.dropped for r in after) == 399  # 10.100 .. 12.090
+    assert sum(r.rejected for r in after) == 0
