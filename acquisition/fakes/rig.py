@@ -139,11 +139,13 @@ class SimulatedRig:
         *,
         duration_s: float | None,
         free_ports: bool,
+        faults: Mapping[str, FaultPlan] | None = None,
     ) -> SimulatedRig:
         """The simulated rig ``acq record --simulated`` records from: ``rig`` with its camera
         made the ``sim`` driver at ``image_size`` (width, height), a clip as long as the session
         (at most ``MAX_CLIP_SECONDS``; longer sessions loop it), the network fakes in a child
-        process. ``recording_streams`` gives the streams to record beside the rig's devices."""
+        process, with ``faults`` per role. ``recording_streams`` gives the streams to record
+        beside the rig's devices."""
         width, height = int(image_size[0]), int(image_size[1])
         camera = rig.camera.model_copy(
             update={
@@ -162,6 +164,7 @@ class SimulatedRig:
             clip_seconds=max(clip_s, 1.0),
             free_ports=free_ports,
             fakes_process=True,
+            faults=faults,
         )
 
     def recording_streams(self, clock: HostClock) -> dict[str, AnyDriver]:

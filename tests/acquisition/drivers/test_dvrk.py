@@ -6,6 +6,7 @@ import itertools
 import json
 import math
 import socket
+import threading
 import time
 
 import numpy as np
@@ -208,6 +209,48 @@ def test_timestamps_are_tracked_per_command() -> None:
     parser = StreamerParser()
     assert parser.parse(datagram("measured_js", JS)).messages
     assert parser.parse(datagram("setpoint_js", JS)).messages  # same stamp, other command
+
+
+def test_a_still_arm_keeps_its_jacobian_duplicates_go_by_device_time_only() -> None:
+    """Equal values are no proof of a duplicate: a still arm's identical joint states, each at a
+    new device time, each give a Jacobian; only a repeated device time is rejected."""
+    port = free_udp_port()
+    still = {
+        **JS,
+        "Name": [f"j{i}" for i in range(6)],
+        "Position": [0.1, 0.2, 0.12, 0.0, 0.0, 0.0],
+        "Velocity": [0.0] * 6,
+        "Effort": [0.0] * 6,
+    }
+    stop = threading.Event()
+
+    def send() -> None:
+        t = 20.0
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            while not stop.is_set():
+                t += 0.005
+                payload = datagram("measured_js", {**still, "Timestamp": round(t, 6)})
+                tx.sendto(payload, ("127.0.0.1", port))
+                tx.sendto(payload, ("127.0.0.1", port))  # the same device time again
+                time.sleep(0.005)
+
+    sender = threading.Thread(target=send)
+    sender.start()
+    samples: list[Sample] = []
+    try:
+        with DvrkDriver(settings_for(port), HostClock(), open_timeout_s=2.0) as driver:
+            while sum(s.topic == topics.PSM_JACOBIAN for s in samples) < 20:
+                samples.extend(s for s in driver.read(0.05) if isinstance(s, Sample))
+            _, rejected, _ = driver.counters.snapshot()
+    finally:
+        stop.set()
+        sender.join()
+    states = [s.message for s in samples if s.topic == topics.PSM_MEASURED_JS]
+    jacobians = [s.message for s in samples if s.topic == topics.PSM_JACOBIAN]
+    assert len(jacobians) == len(states) >= 20
+    assert [j.device_time_s for j in jacobians] == [s.device_time_s for s in states]
+    assert all(j.data == jacobians[0].data for j in jacobians)  # identical, all kept
+    assert rejected >= len(states) - 1  # each repeated device time was rejected
 
 
 def test_unknown_commands_ignored_not_rejected() -> None:
