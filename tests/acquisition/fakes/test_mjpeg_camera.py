@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import urllib.request
 
 import numpy as np
@@ -25,6 +26,7 @@ def clip() -> SimulatedClip:
 
 
 def test_opencv_driver_reads_the_stream_at_30_hz(clip: SimulatedClip) -> None:
+    t0 = time.monotonic()
     with MjpegCameraFake(SimCameraFeed(clip)) as fake:
         settings = CameraSettings(driver="opencv", source=fake.url, width=160, height=90)
         frames: list[Frame] = []
@@ -32,10 +34,12 @@ def test_opencv_driver_reads_the_stream_at_30_hz(clip: SimulatedClip) -> None:
             assert cam.backend == "FFMPEG"
             while len(frames) < 31:
                 frames.extend(f for f in cam.read(0.5) if isinstance(f, Frame))
+        produced, elapsed_s = fake.frames_produced, time.monotonic() - t0
     assert all(f.image.shape == (90, 160, 3) for f in frames)
     assert [f.frame_index for f in frames] == list(range(len(frames)))
-    span_s = (frames[30].host_time_ns - frames[0].host_time_ns) / 1e9
-    assert span_s >= 0.9  # never faster than the camera's 30 Hz (30 periods ≈ 1 s)
+    # The fake paces itself by the clip's frame times: never faster than 30 Hz. (A loaded
+    # reader may take buffered frames in a burst, so the receive times prove nothing.)
+    assert len(frames) <= produced <= 30.0 * elapsed_s + 1
     # The image is the clip's (JPEG-compressed): close to the rendered frame on average.
     assert np.mean(frames[0].image) > 0
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import typer
 from typer.testing import CliRunner
 
-from cli import record_cmd
+from cli.commands import record as record_cmd
 
 runner = CliRunner()
 
