@@ -1,2 +1,2 @@
-"""Acquisition: device drivers, their fakes, the simulated rig, the recorder and the session
-writer (contract 1)."""
+"""Acquisition: device drivers, their fakes, the simulated rig and the recorder, which writes
+through ``sessions.writer``."""

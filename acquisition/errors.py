@@ -1,18 +1,14 @@
-"""Errors of the acquisition package: one root, stdlib bases where the meaning matches."""
+"""Errors of the acquisition package: one root, stdlib bases where the meaning matches.
+
+Errors of the session file the recorder writes (``SessionExistsError``, ``SessionWriteError``)
+are ``sessions.errors``'s.
+"""
 
 from __future__ import annotations
 
 
 class AcquisitionError(Exception):
     """Root of every acquisition error; messages name the device, address or file."""
-
-
-class SessionExistsError(AcquisitionError, FileExistsError):
-    """A session file (or its ``.partial``) already exists; sessions are never overwritten."""
-
-
-class SessionWriteError(AcquisitionError, OSError):
-    """Writing the session file failed (e.g. disk full); what was flushed before is readable."""
 
 
 class DeviceError(AcquisitionError):

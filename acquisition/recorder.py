@@ -37,13 +37,15 @@ from typing import Any
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, driver_class
 from acquisition.encoding import ImageEncoding, encode_image
-from acquisition.errors import AcquisitionError, SessionExistsError, SessionWriteError
-from acquisition.writer import SessionWriter, partial_path, software_version
+from acquisition.errors import AcquisitionError
 from schemas import topics
 from schemas.conditions import ClipName
 from schemas.messages import FrameInfo, RecorderStatus, StreamStatus
 from schemas.rig import RigConfig
 from schemas.session import CropBox, Pose, RigGeometry, SessionInfo, SimulationTruth
+from sessions.errors import SessionExistsError, SessionWriteError
+from sessions.files import partial_path
+from sessions.writer import SessionWriter, software_version
 
 #: Seconds of log (or wall) time per chunk: half the one-second loss budget, so a loaded
 #: machine's queueing delay still fits in it.

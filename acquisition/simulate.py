@@ -18,12 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from acquisition.encoding import encode_image
-from acquisition.errors import AcquisitionError, SessionExistsError
+from acquisition.errors import AcquisitionError
 from acquisition.sim.clip import SimulatedClip
-from acquisition.writer import SessionWriter, partial_path, software_version
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
+from sessions.errors import SessionExistsError
+from sessions.files import partial_path
+from sessions.writer import SessionWriter, software_version
 
 #: How many clips of each condition the paper preset writes (what the paper manifest needs).
 PAPER_PRESET: tuple[tuple[Configuration, Material, Tool, int], ...] = (

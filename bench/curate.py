@@ -24,10 +24,10 @@ from typing import Any
 
 from dataset.curate import curate_dataset, image_plan
 from dataset.images import ImagePlan, process_frame
-from dataset.reader import SessionReader
 from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters
 from schemas.manifest import ManifestSource, Split, SplitManifest
+from sessions.reader import SessionReader
 
 
 def simulate(directory: Path, clips: int, seconds: float) -> list[Path]:

@@ -32,10 +32,10 @@ from acquisition.fakes.netft import FakeNetFT, sine_source
 from acquisition.fakes.rig import SimulatedRig, simulated_rig_config
 from acquisition.recorder import record_session
 from acquisition.sim import SimulatedClip, simulate_clip
-from acquisition.writer import SessionWriter
 from schemas import topics
 from schemas.conditions import ClipName
 from schemas.messages import WrenchSample
+from sessions.writer import SessionWriter
 
 CLIP = ClipName.parse("C_M1_T1_01")
 

@@ -10,6 +10,7 @@ import typer
 
 from acquisition.errors import AcquisitionError
 from schemas.errors import SchemaError
+from sessions.errors import RecoveryError, SessionError, SessionExistsError, SessionWriteError
 
 #: Exit codes: 0 ok, 1 unexpected, 2 bad input or contract, 3 acquisition, 4 dataset, 5 model.
 EXIT_INPUT = 2
@@ -22,6 +23,12 @@ def _domain_errors() -> list[tuple[type[BaseException], int]]:
     pairs: list[tuple[type[BaseException], int]] = [
         (SchemaError, EXIT_INPUT),
         (AcquisitionError, EXIT_ACQUISITION),
+        # Making a session file (recording, simulating, recovering) is acquisition's; reading
+        # one is the dataset stage's. The first matching pair wins.
+        (SessionExistsError, EXIT_ACQUISITION),
+        (SessionWriteError, EXIT_ACQUISITION),
+        (RecoveryError, EXIT_ACQUISITION),
+        (SessionError, EXIT_DATASET),
     ]
     # Later stages are imported lazily so a broken optional stage never breaks `acq --help`.
     for module, name, code in (

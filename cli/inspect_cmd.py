@@ -23,8 +23,8 @@ def inspect(
 
     Example: acq inspect sessions/C_M1_T1_01.mcap --plot C_M1_T1_01.png
     """
-    from dataset.session_plot import plot_session
-    from dataset.summary import summarize_session
+    from sessions.inspect.plot import plot_session
+    from sessions.inspect.summary import summarize_session
 
     console = Console()
     if not console.is_terminal:

@@ -93,11 +93,11 @@ def record(
     from acquisition.clock import HostClock
     from acquisition.display import render_status
     from acquisition.drivers.base import Driver
-    from acquisition.errors import SessionExistsError
     from acquisition.recorder import Recorder, record_session
     from schemas.conditions import ClipName
     from schemas.rig import RigConfig, load_rig_config
     from schemas.session import RigGeometry, SimulationTruth
+    from sessions.errors import SessionExistsError
 
     with domain_errors():
         clip_name = ClipName.parse(clip)
@@ -310,7 +310,7 @@ def recover(
 
     Example: acq recover sessions/C_M1_T1_03.mcap.partial
     """
-    from acquisition.recover import recover_session
+    from sessions.recover import recover_session
 
     with domain_errors():
         report = recover_session(file, out)

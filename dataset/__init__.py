@@ -1,7 +1,7 @@
-"""The dataset stage: reading session files (including damaged ones), split manifests, clock
-alignment and resampling, shard writing and reading, and verification of a curated dataset.
+"""The dataset stage: split manifests, clock alignment and resampling, shard writing and
+reading, and verification of a curated dataset. Session files are read through ``sessions``.
 
-Import the submodules you need (``dataset.reader``, ``dataset.manifest``, ``dataset.verify``);
+Import the submodules you need (``dataset.manifest``, ``dataset.curate``, ``dataset.verify``);
 this package imports nothing heavy by itself.
 """
 

@@ -32,7 +32,6 @@ from dataset.align import ClockFit, ClockFitError, fit_clock, refine_offset_s
 from dataset.errors import DatasetError
 from dataset.features import assemble_state, flatten_jacobian, joints_with_jaw
 from dataset.images import ImagePlan, process_frame
-from dataset.reader import SessionArrays, SessionReader, decode_image
 from dataset.resample import Method, Resampled, default_cutoff_hz, median_period_s, resample
 from dataset.shards import (
     DATA_DIR,
@@ -55,6 +54,9 @@ from schemas.dataset import (
 from schemas.features import FORCE_LABELS, N_STATE, TORQUE_NAMES
 from schemas.manifest import Split, SplitManifest, Trim, load_manifest
 from schemas.session import CropBox, SessionInfo
+from sessions.arrays import SessionArrays
+from sessions.decode import decode_image
+from sessions.reader import SessionReader
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]

@@ -1,6 +1,7 @@
 """Errors of the dataset stage; ``DatasetError`` is the root (the CLI maps it to exit code 4).
 
 Every message names the file it is about, and the topic, record, rule or shard where it helps.
+Errors of reading a session file are ``sessions.errors``'s (the CLI maps those to code 4 too).
 """
 
 from __future__ import annotations
@@ -8,34 +9,6 @@ from __future__ import annotations
 
 class DatasetError(Exception):
     """Root of every error raised by ``dataset``."""
-
-
-class SessionReadError(DatasetError, OSError):
-    """A session file could not be opened or read (missing, unreadable, I/O error)."""
-
-
-class SessionFormatError(DatasetError, ValueError):
-    """A session file's content breaks contract 1."""
-
-
-class NotMcapError(SessionFormatError):
-    """The file is not an MCAP file at all (wrong magic bytes)."""
-
-
-class SessionDamagedError(SessionFormatError):
-    """The file is truncated or damaged and ``strict`` forbids salvaging it."""
-
-
-class SessionMetadataError(SessionFormatError):
-    """The ``session`` (or ``simulation``) metadata record is missing or invalid."""
-
-
-class MissingTopicError(SessionFormatError, LookupError):
-    """A required topic is absent from the file (or has no messages)."""
-
-
-class UnknownSchemaError(SessionFormatError):
-    """A channel's schema is not one of contract 1's, or its encoding does not match."""
 
 
 class ManifestError(DatasetError, ValueError):

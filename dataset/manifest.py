@@ -53,9 +53,9 @@ from dataset.errors import (
     RulesError,
 )
 from dataset.presets import PRESETS
-from dataset.reader import SessionReader
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.manifest import ManifestSource, Split, SplitManifest, Trim
+from sessions.reader import SessionReader
 
 _HASH_BLOCK_BYTES = 1 << 20
 

@@ -11,16 +11,17 @@ from typing import IO, Any
 import pytest
 from mcap.reader import make_reader
 
-import acquisition.writer as writer_module
-from acquisition.errors import DeviceConnectionError, SessionExistsError, SessionWriteError
+import sessions.writer as writer_module
+from acquisition.errors import DeviceConnectionError
 from acquisition.fakes.faults import FaultPlan, FaultWindow
 from acquisition.fakes.rig import SimulatedRig, free_udp_port, simulated_rig_config
 from acquisition.recorder import RecordingResult, record_session
-from acquisition.recover import recover_session
 from acquisition.sim import SimulatedClip, simulate_clip
 from schemas import topics
 from schemas.conditions import ClipName
 from schemas.rig import RigConfig
+from sessions.errors import SessionExistsError, SessionWriteError
+from sessions.recover import recover_session
 
 CLIP = ClipName.parse("C_M1_T1_01")
 
@@ -166,7 +167,7 @@ def test_bad_input_is_counted_and_the_session_goes_on(
 
 class FullDisk:
     """A file whose writes fail with ENOSPC, and keep failing, once ``limit`` bytes are written
-    (the disk-full simulation: ``acquisition.writer``'s ``open`` is patched to return it)."""
+    (the disk-full simulation: ``sessions.writer``'s ``open`` is patched to return it)."""
 
     def __init__(self, raw: IO[bytes], limit: int) -> None:
         self._raw = raw

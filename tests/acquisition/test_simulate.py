@@ -8,13 +8,13 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from acquisition.errors import SessionExistsError
 from acquisition.sim import simulate_clip
 from acquisition.simulate import PAPER_PRESET, plan_jobs, preset_clips, write_simulated_session
 from schemas import topics
 from schemas.conditions import ClipName, Configuration
 from schemas.messages import MESSAGE_TYPES
 from schemas.session import SessionInfo, SimulationTruth
+from sessions.errors import SessionExistsError
 
 SECONDS = 3.0
 SIZE = (160, 90)

@@ -9,11 +9,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from acquisition.writer import SessionWriter
 from schemas import topics as tp
 from schemas.conditions import ClipName
 from schemas.messages import FrameInfo, Jacobian, JointState, PoseSample, TwistSample, WrenchSample
 from schemas.session import ClockTruth, CropBox, Pose, RigGeometry, SessionInfo, SimulationTruth
+from sessions.writer import SessionWriter
 
 START_NS = 1_700_000_000_000_000_000
 WIDTH, HEIGHT = 32, 24

@@ -19,11 +19,11 @@ from dataset.curate import (
     curate_dataset,
 )
 from dataset.images import decode
-from dataset.reader import SessionReader
 from dataset.shards import read_split
 from dataset.stats import RunningStats
 from schemas.dataset import CurationParameters, DatasetInfo, QualityFlag, load_dataset_info
 from schemas.manifest import Split, Trim
+from sessions.reader import SessionReader
 from tests.dataset import fixtures_curation as fx
 
 ASSIGNMENT = {

@@ -13,13 +13,13 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from acquisition.errors import SessionExistsError
-from acquisition.recover import RecoveryError, default_output, recover_session
-from acquisition.writer import SessionWriter
 from schemas import topics
 from schemas.conditions import ClipName
 from schemas.messages import WrenchSample
 from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
+from sessions.errors import RecoveryError, SessionExistsError
+from sessions.recover import default_output, recover_session
+from sessions.writer import SessionWriter
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -7,11 +7,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
-from acquisition.errors import SessionExistsError, SessionWriteError
-from acquisition.writer import SessionWriter, partial_path
 from schemas import topics
 from schemas.messages import WrenchSample
 from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
+from sessions.errors import SessionExistsError, SessionWriteError
+from sessions.files import partial_path
+from sessions.writer import SessionWriter
 
 T0 = 1_700_000_000_000_000_000
 

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dataset.reader import SalvageReport, SessionReader
 from schemas.session import SessionInfo, SimulationTruth
 from schemas.topics import TOPIC_SPECS
+from sessions.reader import SessionReader
+from sessions.salvage import SalvageReport
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dataset.reader import SessionReader
+from sessions.reader import SessionReader
 
 
 def plot_session(path: Path, out_png: Path, *, frame: int | None = None) -> Path:

@@ -1,4 +1,4 @@
-"""The session writer: the one place that produces contract 1's MCAP files.
+"""The session writer: the one place that produces session files (``docs/session-file.md``).
 
 Both ``acq simulate`` and the live recorder write through ``SessionWriter``. It writes to
 ``NAME.mcap.partial`` and renames to ``NAME.mcap`` on ``finish()``, never overwrites a session,
@@ -21,14 +21,12 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from acquisition.errors import SessionExistsError, SessionWriteError
 from schemas import topics
 from schemas.jsonschema import message_schema_bytes
 from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
 from schemas.session import SessionInfo, SimulationTruth
-
-PARTIAL_SUFFIX = ".partial"
-PROFILE = "forcekit"
+from sessions.errors import SessionExistsError, SessionWriteError
+from sessions.files import PROFILE, partial_path
 
 
 def software_version() -> str:
@@ -39,11 +37,6 @@ def software_version() -> str:
         return version("forcekit")
     except PackageNotFoundError:
         return "0+unknown"
-
-
-def partial_path(path: Path) -> Path:
-    """Where a session is written while it is open."""
-    return path.with_name(path.name + PARTIAL_SUFFIX)
 
 
 class SessionWriter:

@@ -15,20 +15,21 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from acquisition.writer import SessionWriter, session_metadata
-from dataset.errors import (
-    DatasetError,
+from schemas import topics as tp
+from schemas.messages import PoseSample, WrenchSample
+from sessions.decode import decode_image
+from sessions.errors import (
     MissingTopicError,
     NotMcapError,
     SessionDamagedError,
+    SessionError,
     SessionFormatError,
     SessionMetadataError,
     SessionReadError,
     UnknownSchemaError,
 )
-from dataset.reader import SessionReader, decode_image
-from schemas import topics as tp
-from schemas.messages import PoseSample, WrenchSample
+from sessions.reader import SessionReader
+from sessions.writer import SessionWriter, session_metadata
 from tests.dataset import fixtures_sessions as fx
 
 
@@ -283,7 +284,7 @@ def test_foreign_file_is_refused(tmp_path: Path, content: bytes, error: type[Exc
 def test_missing_file_is_a_read_error(tmp_path: Path) -> None:
     with pytest.raises(SessionReadError, match=r"nope\.mcap") as exc:
         SessionReader(tmp_path / "nope.mcap")
-    assert isinstance(exc.value, OSError) and isinstance(exc.value, DatasetError)
+    assert isinstance(exc.value, OSError) and isinstance(exc.value, SessionError)
 
 
 def _raw_mcap(

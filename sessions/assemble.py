@@ -1,0 +1,226 @@
+"""Building the columnar arrays (``sessions.arrays``) from a topic's stored messages.
+
+Each builder takes a topic's messages in log-time order, validates their JSON through the
+topic's model (``sessions.decode``) and stacks the fields into numpy arrays: NaN for a missing
+device time, -1 for a missing sequence or status, NaN padding for joint lists shorter than the
+widest one (e.g. a setpoint without velocities).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from schemas import topics as tp
+from schemas.messages import (
+    FrameInfo,
+    Jacobian,
+    JointState,
+    Message,
+    PoseSample,
+    TwistSample,
+    WrenchSample,
+)
+from sessions.arrays import (
+    F64,
+    I64,
+    CameraArrays,
+    JacobianArrays,
+    JointArrays,
+    PoseArrays,
+    SessionArrays,
+    TwistArrays,
+    WrenchArrays,
+)
+from sessions.errors import SessionFormatError
+from sessions.records import ChunkMessage
+
+
+def _times(msgs: Sequence[ChunkMessage]) -> I64:
+    return np.fromiter((m.log_time_ns for m in msgs), dtype=np.int64, count=len(msgs))
+
+
+def _nan_if_none(values: Iterable[float | None]) -> F64:
+    return np.array(list(values), dtype=np.float64)  # None becomes NaN
+
+
+def _int_or(values: Iterable[int | None], default: int = -1) -> I64:
+    return np.array([default if v is None else v for v in values], dtype=np.int64)
+
+
+def _vec(rows: list[list[float]], width: int) -> F64:
+    return np.array(rows, dtype=np.float64).reshape(len(rows), width)
+
+
+def _ragged(rows: list[list[float]], width: int) -> F64:
+    """(n, width) float array; rows shorter than ``width`` (e.g. empty) are NaN-padded."""
+    n = len(rows)
+    if all(len(r) == width for r in rows):
+        return np.array(rows, dtype=np.float64).reshape(n, width)
+    out = np.full((n, width), np.nan)
+    for i, r in enumerate(rows):
+        if r:
+            out[i, : len(r)] = r
+    return out
+
+
+def _valid(msgs: Sequence[JointState | PoseSample | TwistSample | Jacobian]) -> Any:
+    return np.array([m.valid for m in msgs], dtype=np.bool_)
+
+
+class Assembler:
+    """The arrays of one file's topics, from their stored messages (``by_topic``)."""
+
+    def __init__(self, path: Path, by_topic: dict[str, list[ChunkMessage]]) -> None:
+        self.path = path
+        self.by_topic = by_topic
+
+    def _decode(self, topic: str, model: type[Message]) -> tuple[I64, list[Any]]:
+        from sessions.decode import decode_messages
+
+        items = self.by_topic.get(topic, [])
+        return _times(items), decode_messages(self.path, topic, model, items)
+
+    def wrench(self, topic: str) -> WrenchArrays:
+        """A wrench topic (force sensor, dVRK estimate, simulated contact)."""
+        times, msgs = self._decode(topic, WrenchSample)
+        return WrenchArrays(
+            log_time_ns=times,
+            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
+            force_n=_vec([m.force_n for m in msgs], 3),
+            torque_nm=_vec([m.torque_nm for m in msgs], 3),
+            rdt_sequence=_int_or(m.rdt_sequence for m in msgs),
+            ft_sequence=_int_or(m.ft_sequence for m in msgs),
+            status=_int_or(m.status for m in msgs),
+            frame_id=str(msgs[0].frame_id) if msgs else "",
+        )
+
+    def joints(self, topic: str) -> JointArrays:
+        """A joint-state topic (arm or jaw, measured or setpoint)."""
+        times, msgs = self._decode(topic, JointState)
+        width = max((len(m.position) for m in msgs), default=0)
+        return JointArrays(
+            log_time_ns=times,
+            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
+            position=_ragged([m.position for m in msgs], width),
+            velocity=_ragged([m.velocity for m in msgs], width),
+            effort=_ragged([m.effort for m in msgs], width),
+            valid=_valid(msgs),
+            names=tuple(msgs[0].name) if msgs else (),
+        )
+
+    def pose(self, topic: str) -> PoseArrays:
+        """The tool-tip pose topic."""
+        times, msgs = self._decode(topic, PoseSample)
+        return PoseArrays(
+            log_time_ns=times,
+            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
+            position_m=_vec([m.position_m for m in msgs], 3),
+            orientation_xyzw=_vec([m.orientation_xyzw for m in msgs], 4),
+            valid=_valid(msgs),
+        )
+
+    def twist(self, topic: str) -> TwistArrays:
+        """The body-frame twist topic."""
+        times, msgs = self._decode(topic, TwistSample)
+        return TwistArrays(
+            log_time_ns=times,
+            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
+            linear_mps=_vec([m.linear_mps for m in msgs], 3),
+            angular_radps=_vec([m.angular_radps for m in msgs], 3),
+            valid=_valid(msgs),
+        )
+
+    def jacobian(self, topic: str) -> JacobianArrays:
+        """The body Jacobian topic; every message must be 6×6."""
+        times, msgs = self._decode(topic, Jacobian)
+        for t, m in zip(times, msgs, strict=True):
+            if m.rows != 6 or m.cols != 6 or len(m.data) != 36:
+                raise SessionFormatError(
+                    f"{self.path}: topic {topic}, message at log time {t} ns: Jacobian is "
+                    f"{m.rows}x{m.cols} with {len(m.data)} values, expected 6x6 (36 values)"
+                )
+        return JacobianArrays(
+            log_time_ns=times,
+            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
+            data=_vec([m.data for m in msgs], 36).reshape(len(msgs), 6, 6),
+            valid=_valid(msgs),
+        )
+
+    def camera(self, *, images: bool) -> CameraArrays:
+        """Camera frames with their ``FrameInfo`` (matched by log time and sequence)."""
+        from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+        items = self.by_topic.get(tp.CAMERA_IMAGE, [])
+        info_items = self.by_topic.get(tp.CAMERA_FRAME_INFO, [])
+        _info_times, infos = self._decode(tp.CAMERA_FRAME_INFO, FrameInfo)
+        by_key: dict[tuple[int, int], FrameInfo] = {}
+        by_seq: dict[int, FrameInfo] = {}
+        for it, fi in zip(info_items, infos, strict=True):
+            by_key[(it.log_time_ns, it.sequence)] = fi
+            by_seq.setdefault(it.sequence, fi)
+        n = len(items)
+        frame_index = np.empty(n, dtype=np.int64)
+        device_time = np.full(n, np.nan)
+        dropped = np.zeros(n, dtype=np.int64)
+        width = np.full(n, -1, dtype=np.int64)
+        height = np.full(n, -1, dtype=np.int64)
+        formats: list[str] = []
+        frames: list[bytes] = []
+        for i, m in enumerate(items):
+            info = by_key.get((m.log_time_ns, m.sequence))
+            if info is None:
+                info = by_seq.get(m.sequence)
+            if info is None:
+                frame_index[i] = m.sequence
+            else:
+                frame_index[i] = info.frame_index
+                dt = info.device_time_s
+                device_time[i] = np.nan if dt is None else dt
+                dropped[i] = info.dropped_before
+                width[i] = info.width
+                height[i] = info.height
+                if not images:
+                    formats.append(info.encoding)
+            if images:
+                try:
+                    msg = CompressedImage.FromString(m.data)
+                except Exception as exc:  # protobuf's DecodeError derives from Exception
+                    raise SessionFormatError(
+                        f"{self.path}: topic {tp.CAMERA_IMAGE}, message at log time "
+                        f"{m.log_time_ns} ns: not a foxglove.CompressedImage ({exc})"
+                    ) from exc
+                formats.append(str(msg.format))
+                frames.append(bytes(msg.data))
+            elif info is None:
+                formats.append("")
+        return CameraArrays(
+            log_time_ns=_times(items),
+            frame_index=frame_index,
+            device_time_s=device_time,
+            dropped_before=dropped,
+            formats=formats,
+            images=frames,
+            width=width,
+            height=height,
+        )
+
+    def session(self, *, images: bool) -> SessionArrays:
+        """Every stream curation needs (the simulated contact only where the file has it)."""
+        contact = self.wrench(tp.SIM_CONTACT) if self.by_topic.get(tp.SIM_CONTACT) else None
+        return SessionArrays(
+            force=self.wrench(tp.FORCE),
+            contact=contact,
+            psm_wrench=self.wrench(tp.PSM_MEASURED_CF),
+            measured_js=self.joints(tp.PSM_MEASURED_JS),
+            setpoint_js=self.joints(tp.PSM_SETPOINT_JS),
+            jaw_measured_js=self.joints(tp.JAW_MEASURED_JS),
+            jaw_setpoint_js=self.joints(tp.JAW_SETPOINT_JS),
+            pose=self.pose(tp.PSM_MEASURED_CP),
+            twist=self.twist(tp.PSM_MEASURED_CV),
+            jacobian=self.jacobian(tp.PSM_JACOBIAN),
+            camera=self.camera(images=images),
+        )

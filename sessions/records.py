@@ -1,0 +1,199 @@
+"""MCAP records at the byte level, for the session reader and the salvage scan.
+
+Records are parsed with the MCAP library's codecs (``mcap.records``) and its opcodes. Two
+layouts are unpacked here directly because they sit in loops over every message of a file,
+where the library's per-field stream reads cost several times more than the rest of reading:
+the fixed prefix of a Message record and the entries of a Message Index record. Their layouts
+follow the MCAP specification and a test checks them against the library's own ``write``.
+
+A damaged record raises ``RecordDamageError`` with the byte offset of the record it belongs to (for
+a record inside a chunk: the chunk's offset), so a caller can report it and stop, or later skip
+to the next whole chunk.
+"""
+
+from __future__ import annotations
+
+import mmap
+import struct
+import zlib
+from collections.abc import Iterator
+from io import BytesIO
+from operator import attrgetter
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Chunk
+
+from sessions.errors import SessionError
+
+Buffer = mmap.mmap | bytes
+
+MAGIC = b"\x89MCAP0\r\n"
+"""The 8 bytes that open (and close) every MCAP file."""
+
+RECORD_HEADER = struct.Struct("<BQ")
+"""Every record's framing: opcode (u8), body length in bytes (u64)."""
+MESSAGE_PREFIX = struct.Struct("<HIQQ")
+"""A Message record's body before its data: channel id (u16), sequence (u32), log time ns
+(u64), publish time ns (u64)."""
+MESSAGE_INDEX_PREFIX = struct.Struct("<HI")
+"""A Message Index record's body before its entries: channel id (u16), entries' byte length
+(u32); then 16-byte entries of log time ns (u64) and offset in the chunk's records (u64)."""
+
+
+class RecordDamageError(SessionError):
+    """A record at byte ``offset`` is incomplete or corrupt (``why`` says how)."""
+
+    def __init__(self, offset: int, why: str) -> None:
+        super().__init__(f"at byte {offset}: {why}")
+        self.offset = offset
+        self.why = why
+
+
+class ChunkMessage(NamedTuple):
+    """One message as stored: ``data`` is the JSON or protobuf payload, undecoded.
+
+    ``data`` is ``b""`` where a caller asked for the message's timing only.
+    """
+
+    log_time_ns: int
+    channel_id: int
+    sequence: int
+    publish_time_ns: int
+    data: bytes
+
+
+log_time_of = attrgetter("log_time_ns")
+"""The sort and merge key of ``ChunkMessage``s: the log time, ns."""
+
+
+def parse_record(cls: Any, buf: Buffer, body: int, end: int) -> Any:
+    """Parse one record's body (``buf[body:end]``) with the MCAP library's codec ``cls``."""
+    return cls.read(ReadDataStream(BytesIO(bytes(buf[body:end]))))
+
+
+def record_at(buf: Buffer, offset: int, limit: int) -> tuple[int, int, int]:
+    """(opcode, body start, body end) of the record at ``offset``; damage if it passes ``limit``."""
+    if offset + RECORD_HEADER.size > limit:
+        raise RecordDamageError(offset, "file ends inside a record header")
+    opcode, length = RECORD_HEADER.unpack_from(buf, offset)
+    body = offset + RECORD_HEADER.size
+    end = body + length
+    if end > limit:
+        raise RecordDamageError(offset, f"record of {length} bytes cut off at the file's end")
+    return opcode, body, end
+
+
+def _decompress(offset: int, compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        out: bytes = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        return out
+    if compression == "lz4":
+        try:
+            import lz4.frame  # type: ignore[import-not-found,import-untyped,unused-ignore]
+        except ImportError as exc:
+            raise RecordDamageError(
+                offset, "lz4 compression, but the lz4 package is not installed"
+            ) from exc
+        out_lz4: bytes = lz4.frame.decompress(data)
+        return out_lz4
+    raise RecordDamageError(offset, f"unknown chunk compression {compression!r}")
+
+
+def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]:
+    """The Chunk record at ``offset``, its decompressed records, and the record's end offset.
+
+    Raises ``RecordDamageError`` when the record is cut off, does not decompress to its stated size,
+    or fails its CRC.
+    """
+    opcode, body, end = record_at(buf, offset, limit)
+    if opcode != Opcode.CHUNK:
+        raise RecordDamageError(offset, f"expected a chunk record, found opcode {opcode:#x}")
+    try:
+        chunk: Chunk = parse_record(Chunk, buf, body, end)
+        data = _decompress(offset, chunk.compression, chunk.data, chunk.uncompressed_size)
+    except RecordDamageError:
+        raise
+    except Exception as exc:  # struct.error, UnicodeDecodeError, zstandard.ZstdError, ...
+        raise RecordDamageError(offset, f"chunk does not decompress: {exc}") from exc
+    if len(data) != chunk.uncompressed_size:
+        raise RecordDamageError(
+            offset, f"chunk decompressed to {len(data)} bytes, expected {chunk.uncompressed_size}"
+        )
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise RecordDamageError(offset, "chunk CRC mismatch")
+    return chunk, data, end
+
+
+def chunk_records(data: bytes, offset: int) -> Iterator[tuple[int, int, int]]:
+    """(opcode, body start, body end) of each record inside the decompressed chunk at ``offset``."""
+    pos = 0
+    n = len(data)
+    unpack = RECORD_HEADER.unpack_from
+    while pos < n:
+        if pos + RECORD_HEADER.size > n:
+            raise RecordDamageError(offset, "record header cut off inside a chunk")
+        opcode, length = unpack(data, pos)
+        body = pos + RECORD_HEADER.size
+        end = body + length
+        if end > n:
+            raise RecordDamageError(offset, "record cut off inside a chunk")
+        yield opcode, body, end
+        pos = end
+
+
+def message_at(buf: Buffer, body: int, end: int, offset: int, payload: bool = True) -> ChunkMessage:
+    """The Message record whose body is ``buf[body:end]`` (``offset``: where damage is reported)."""
+    if end - body < MESSAGE_PREFIX.size:
+        raise RecordDamageError(offset, "message record too short")
+    cid, seq, log_ns, pub_ns = MESSAGE_PREFIX.unpack_from(buf, body)
+    data = bytes(buf[body + MESSAGE_PREFIX.size : end]) if payload else b""
+    return ChunkMessage(log_ns, cid, seq, pub_ns, data)
+
+
+def chunk_messages(
+    data: bytes,
+    offset: int,
+    wanted: set[int] | None = None,
+    payload: set[int] | None = None,
+    *,
+    ordered: bool = True,
+) -> list[ChunkMessage]:
+    """The messages of a decompressed chunk, sorted (stably) by log time unless not ``ordered``
+    (then in the order they were written).
+
+    ``wanted``: channels to keep (None: all). ``payload``: channels whose bytes are sliced
+    (None: all); the others get ``b""``, for reading timing without copying images.
+    """
+    out: list[ChunkMessage] = []
+    size = MESSAGE_PREFIX.size
+    unpack = MESSAGE_PREFIX.unpack_from
+    for opcode, body, end in chunk_records(data, offset):
+        if opcode != Opcode.MESSAGE:
+            continue
+        if end - body < size:
+            raise RecordDamageError(offset, "message record too short inside a chunk")
+        cid, seq, log_ns, pub_ns = unpack(data, body)
+        if wanted is not None and cid not in wanted:
+            continue
+        keep = payload is None or cid in payload
+        out.append(ChunkMessage(log_ns, cid, seq, pub_ns, data[body + size : end] if keep else b""))
+    if ordered:
+        out.sort(key=log_time_of)
+    return out
+
+
+def message_index_times(buf: Buffer, body: int, end: int) -> tuple[int, npt.NDArray[np.uint64]]:
+    """(channel id, log times ns) of the Message Index record whose body is ``buf[body:end]``."""
+    cid, nbytes = MESSAGE_INDEX_PREFIX.unpack_from(buf, body)
+    start = body + MESSAGE_INDEX_PREFIX.size
+    n = min(nbytes, end - start) // 16
+    raw = bytes(buf[start : start + 16 * n])
+    return cid, np.frombuffer(raw, dtype="<u8")[0::2]
