@@ -109,11 +109,33 @@ def _lazy(
     yield from load(ref)
 
 
+def _overlapping(refs: Sequence[ChunkRef]) -> Iterator[list[ChunkRef]]:
+    """Runs of consecutive chunks whose log-time spans overlap (``refs`` in start order)."""
+    run: list[ChunkRef] = []
+    run_end = 0
+    for ref in refs:
+        if run and ref.start_ns >= run_end:
+            yield run
+            run = []
+        run_end = ref.end_ns if not run else max(run_end, ref.end_ns)
+        run.append(ref)
+    if run:
+        yield run
+
+
 def in_log_time_order(
     refs: Sequence[ChunkRef], load: Callable[[ChunkRef], list[ChunkMessage]]
 ) -> Iterator[ChunkMessage]:
     """Every message of ``refs`` in log-time order; equal times keep chunk order, then the
-    order within the chunk. ``refs`` must be in ``start_order``."""
-    for item in heapq.merge(*(_lazy(r, load) for r in refs), key=log_time_of):
-        if type(item) is ChunkMessage:
-            yield item
+    order within the chunk. ``refs`` must be in ``start_order``.
+
+    Chunks that do not overlap in time follow one another; only a run of overlapping chunks
+    goes through the merge (a lone chunk is the merge's fast path).
+    """
+    for run in _overlapping(refs):
+        if len(run) == 1:
+            yield from load(run[0])
+            continue
+        for item in heapq.merge(*(_lazy(r, load) for r in run), key=log_time_of):
+            if type(item) is ChunkMessage:
+                yield item

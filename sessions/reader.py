@@ -44,7 +44,7 @@ from sessions.errors import (
     UnknownSchemaError,
 )
 from sessions.index import ChannelCount, FileIndex, index_from_scan, index_from_summary
-from sessions.records import MAGIC, ChunkMessage, RecordDamageError
+from sessions.records import MAGIC, ChunkMessage, RecordDamageError, log_time_of
 from sessions.salvage import SalvageReport
 
 
@@ -314,6 +314,10 @@ class SessionReader:
         payload = None if images else (wanted - image_cids)
         by_topic: dict[str, list[ChunkMessage]] = {topic_of[c]: [] for c in wanted}
         by_cid = {c: by_topic[topic_of[c]] for c in wanted}
-        for m in self._messages(wanted, payload):
-            by_cid[m.channel_id].append(m)
+        loader = ChunkLoader(self._buf, self._size, self._chunk_failed, wanted, payload)
+        for ref in start_order(self._index.refs):  # every message is kept: no merge needed
+            for m in loader.load(ref):
+                by_cid[m.channel_id].append(m)
+        for items in by_topic.values():
+            items.sort(key=log_time_of)  # stable: equal times keep chunk order
         return Assembler(self.path, by_topic).session(images=images)

@@ -175,6 +175,7 @@ def chunk_messages(
     out: list[ChunkMessage] = []
     size = MESSAGE_PREFIX.size
     unpack = MESSAGE_PREFIX.unpack_from
+    new = tuple.__new__  # the NamedTuple's own __new__ is a Python call per message
     for opcode, body, end in chunk_records(data, offset):
         if opcode != Opcode.MESSAGE:
             continue
@@ -184,7 +185,9 @@ def chunk_messages(
         if wanted is not None and cid not in wanted:
             continue
         keep = payload is None or cid in payload
-        out.append(ChunkMessage(log_ns, cid, seq, pub_ns, data[body + size : end] if keep else b""))
+        out.append(
+            new(ChunkMessage, (log_ns, cid, seq, pub_ns, data[body + size : end] if keep else b""))
+        )
     if ordered:
         out.sort(key=log_time_of)
     return out
