@@ -18,13 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from acquisition.encoding import encode_image
-from acquisition.errors import AcquisitionError, SessionExistsError
+from acquisition.errors import AcquisitionError
 from acquisition.sim.clip import SimulatedClip
-from acquisition.writer import SessionWriter, partial_path, software_version
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
 from schemas.split_rules import PAPER_RULES
+from schemas.version import software_version
+from sessions.errors import SessionExistsError
+from sessions.files import partial_path
+from sessions.writer import SessionWriter
 
 #: How many clips of each condition the paper preset writes: exactly what the paper split rules
 #: take, so ``acq manifest --preset paper`` uses every simulated clip.

@@ -26,12 +26,12 @@ from scipy.spatial import ConvexHull, QhullError
 
 from dataset.errors import DatasetError
 from dataset.features import assemble_state, flatten_jacobian, joints_with_jaw
-from dataset.reader import JointArrays, SessionArrays
 from dataset.resample import Method, Resampled, default_cutoff_hz, median_period_s, resample
 from schemas import topics
 from schemas.ati import RDT_STATUS_ERROR_BIT
 from schemas.dataset import CurationParameters, QualityFlag
 from schemas.session import SessionInfo
+from sessions.arrays import JointArrays, SessionArrays
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]

@@ -18,13 +18,13 @@ curation gives the same bytes. It is written under a temporary name and renamed.
 from __future__ import annotations
 
 import json
-import os
 from collections import Counter
 from pathlib import Path
 
 from dataset.errors import DatasetError
 from schemas.conditions import Condition
 from schemas.dataset import ROW_COLUMNS, DatasetInfo
+from schemas.files import write_bytes_atomic
 from schemas.manifest import Split, SplitManifest
 
 #: The card's file name (what ``datasets`` and the Hugging Face hub look for).
@@ -205,11 +205,8 @@ def write_dataset_card(
 ) -> Path:
     """Write ``root/README.md`` atomically (temporary name, then rename); returns its path."""
     path = Path(root) / CARD_FILE
-    tmp = path.with_name(f".{path.name}.tmp")
     try:
-        tmp.write_bytes(render_dataset_card(info, manifest).encode("utf-8"))
-        os.replace(tmp, path)
+        write_bytes_atomic(path, render_dataset_card(info, manifest).encode("utf-8"))
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise CardError(f"{path}: cannot write the dataset card: {exc.strerror or exc}") from exc
     return path

@@ -38,7 +38,6 @@ from dataset.jobs import (
     resolve_sessions_root,
     store_cached,
 )
-from dataset.reader import SessionReader, decode_image
 from dataset.shards import SplitShardWriter, shard_schema
 from dataset.stats import RunningStats, merge_all
 from schemas import topics
@@ -58,6 +57,8 @@ from schemas.files import write_bytes_atomic
 from schemas.manifest import Split, Trim, load_manifest
 from schemas.session import CropBox, SessionInfo
 from schemas.version import software_version
+from sessions.decode import decode_image
+from sessions.reader import SessionReader
 
 I64 = npt.NDArray[np.int64]
 

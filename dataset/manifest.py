@@ -41,11 +41,11 @@ from dataset.errors import (
     OutsideRootError,
     RulesError,
 )
-from dataset.reader import SessionReader
 from schemas.conditions import ClipName, Configuration
 from schemas.files import sha256_file, write_bytes_atomic
 from schemas.manifest import ManifestSource, Split, SplitManifest
 from schemas.split_rules import SPLIT_PRESETS, SplitRules, split_preset
+from sessions.reader import SessionReader
 
 
 def load_rules(path: Path) -> SplitRules:

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +55,7 @@ from estimators.errors import EstimatorError
 from estimators.models import ModelKind
 from estimators.runs import LoadedRun, load_run, make_dataset
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
+from schemas.files import write_bytes_atomic
 from schemas.manifest import Split
 
 #: ONNX opset of the exported graph (onnxruntime >= 1.14 runs it).
@@ -322,13 +322,9 @@ def export_onnx(
     )
     onnx.checker.check_model(proto)
     blob = proto.SerializeToString()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
     try:
-        tmp.write_bytes(blob)
-        os.replace(tmp, out)
+        write_bytes_atomic(out, blob)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise OnnxExportError(f"{out}: cannot write: {exc.strerror or exc}") from exc
     return ExportResult(
         path=out,

@@ -408,7 +408,7 @@ def recover(
 
     Example: acq recover sessions/C_M1_T1_03.mcap.partial
     """
-    from acquisition.recover import recover_session
+    from sessions.recover import recover_session
 
     with domain_errors():
         report = recover_session(file, out)

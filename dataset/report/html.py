@@ -10,7 +10,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from dataset.errors import DatasetError
+from schemas.files import write_bytes_atomic
 
 #: No fetch of any kind; images only from data: URIs; the inline style sheet.
 CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
@@ -205,12 +205,8 @@ class Page:
     def write(self, path: Path) -> Path:
         """Write the page to ``path`` via a temporary name (it appears only when whole)."""
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp.write_text(self.render(), encoding="utf-8")
-            os.replace(tmp, path)
+            write_bytes_atomic(path, self.render().encode("utf-8"))
         except OSError as exc:
-            tmp.unlink(missing_ok=True)
             raise ReportError(f"{path}: cannot write the report: {exc.strerror or exc}") from exc
         return path

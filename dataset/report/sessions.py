@@ -15,9 +15,11 @@ import numpy as np
 import numpy.typing as npt
 
 from dataset.errors import DatasetError
-from dataset.reader import SalvageReport, SessionReader, decode_image
 from schemas import topics as tp
 from schemas.session import SessionInfo
+from sessions.decode import decode_image
+from sessions.reader import SessionReader
+from sessions.salvage import SalvageReport
 
 U8 = npt.NDArray[np.uint8]
 I64 = npt.NDArray[np.int64]

@@ -15,11 +15,11 @@ from dataset.align import align_clip
 from dataset.curate import CurationEvent, curate_clip, curate_dataset
 from dataset.errors import OutputExistsError, SourceChangedError
 from dataset.images import decode
-from dataset.reader import SessionReader
 from dataset.shards import read_split
 from dataset.stats import RunningStats
 from schemas.dataset import CurationParameters, DatasetInfo, QualityFlag, load_dataset_info
 from schemas.manifest import Split, Trim
+from sessions.reader import SessionReader
 from tests.dataset import fixtures_curation as fx
 
 ASSIGNMENT = {
