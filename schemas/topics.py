@@ -26,12 +26,17 @@ PSM_MEASURED_CF = "/PSM/body/measured_cf"
 PSM_JACOBIAN = "/PSM/body/jacobian"
 CAMERA_IMAGE = "/camera/left/image"
 CAMERA_FRAME_INFO = "/camera/left/frame_info"
+#: The right camera of a stereo pair, where a recording has one (imported bags): kept as is.
+CAMERA_RIGHT_IMAGE = "/camera/right/image"
+CAMERA_RIGHT_FRAME_INFO = "/camera/right/frame_info"
 DIAGNOSTICS = "/diagnostics"
 SIM_CONTACT = "/simulation/contact_wrench"
 
 #: Metadata record names.
 SESSION_METADATA = "session"
 SIMULATION_METADATA = "simulation"
+#: Where an imported session came from (source bag, sha256, profile, topic mapping).
+IMPORT_METADATA = "import"
 
 #: Attachment names.
 RIG_CONFIG_ATTACHMENT = "rig.toml"
@@ -64,7 +69,13 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(SIM_CONTACT, WrenchSample.schema_name, 1000.0, "simulation", required=False),
 )
 
-TOPIC_SPECS: dict[str, TopicSpec] = {spec.topic: spec for spec in TOPICS}
+#: Topics only some recordings have (imported stereo bags); not written by the simulator.
+EXTRA_TOPICS: tuple[TopicSpec, ...] = (
+    TopicSpec(CAMERA_RIGHT_IMAGE, COMPRESSED_IMAGE_SCHEMA, 30.0, "camera_right", required=False),
+    TopicSpec(CAMERA_RIGHT_FRAME_INFO, FrameInfo.schema_name, 30.0, "camera_right", required=False),
+)
+
+TOPIC_SPECS: dict[str, TopicSpec] = {spec.topic: spec for spec in (*TOPICS, *EXTRA_TOPICS)}
 
 #: Topics every session must have for curation.
 REQUIRED_TOPICS: tuple[str, ...] = tuple(spec.topic for spec in TOPICS if spec.required)

@@ -1,0 +1,360 @@
+"""``acq import rosbag``: one bag in, one session file out, in a stream.
+
+Memory stays bounded whatever the bag's length: messages go from the bag's reader straight to
+the session writer; the only buffers are a few recent poses (to rotate base-oriented twists
+with the pose of the same instant) and the twists waiting for that pose.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import Counter, deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from acquisition.errors import SessionExistsError
+from acquisition.importers import conversion as cv
+from acquisition.importers.bags import BagSource, bag_stem, find_bags, sha256_bag
+from acquisition.importers.errors import BagImportError, MissingRoleError, WrongTypeError
+from acquisition.importers.profiles import Resolution, resolve
+from acquisition.importers.session_io import SessionWriter, session_out
+from schemas import topics as tp
+from schemas.conditions import ClipName
+from schemas.session import CropBox, DeviceInfo, Pose, RigGeometry, SessionInfo
+
+#: ``custom_data`` key of a ROS 2 bag exported by forcekit: the original session info (JSON).
+SESSION_CUSTOM_DATA = "forcekit.session"
+#: Most twists waiting for the pose of their instant before the nearest pose is used.
+MAX_PENDING_TWISTS = 32
+#: Recent poses kept to find the one of a twist's instant.
+POSE_RING = 16
+
+_CLIP_RE = re.compile(r"^(L[123]|R[123]|Z[123]|C)_(M[12])_(T[12])_(\d+)")
+
+#: Session topic of each role that maps one-to-one.
+_DIRECT: dict[str, str] = {
+    "measured_js": tp.PSM_MEASURED_JS,
+    "setpoint_js": tp.PSM_SETPOINT_JS,
+    "jaw_measured_js": tp.JAW_MEASURED_JS,
+    "jaw_setpoint_js": tp.JAW_SETPOINT_JS,
+}
+
+
+@dataclass(frozen=True)
+class ImportOptions:
+    """What the command line chose; ``clip`` overrides the name taken from the bag."""
+
+    profile: str = "auto"
+    maps: dict[str, str] = field(default_factory=dict)
+    arm: str | None = None
+    clip: str | None = None
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """One imported bag."""
+
+    source: Path
+    session: Path
+    clip: str
+    profile: str
+    auto: bool
+    arm: str
+    topics: dict[str, str]
+    messages: int
+    bag_seconds: float
+    warnings: list[str]
+
+
+def clip_from_name(name: str) -> ClipName:
+    """``C_M1_T1_3`` or ``C_M1_T1_03`` (anything after the index ignored) → ``C_M1_T1_03``."""
+    m = _CLIP_RE.match(name)
+    if m is None:
+        raise BagImportError(
+            f"{name!r}: cannot read a clip name (CONFIG_MATERIAL_TOOL_INDEX, e.g. C_M1_T1_3); "
+            "give --clip"
+        )
+    return ClipName.parse(f"{m.group(1)}_{m.group(2)}_{m.group(3)}_{int(m.group(4)):02d}")
+
+
+def placeholder_geometry(width: int, height: int) -> RigGeometry:
+    """Rig geometry for a bag that carries none: a 300×300 tissue box (scaled from 960×540)
+    centred in the image, camera 0.2 m above the stage. Curators override the crop with
+    ``acq curate --crop``."""
+    side = max(1, min(round(300 * width / 960), width, height))
+    return RigGeometry(
+        camera_pose=Pose(position_m=[0.0, 0.0, 0.2], orientation_xyzw=[1.0, 0.0, 0.0, 0.0]),
+        image_width=width,
+        image_height=height,
+        robot_base_offset_m=[0.0, 0.0, 0.0],
+        stage_drop_m=0.0,
+        tissue_crop_box=CropBox(
+            x=(width - side) // 2, y=(height - side) // 2, width=side, height=side
+        ),
+    )
+
+
+def _image_size(data: bytes, where: str) -> tuple[int, int]:
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise WrongTypeError(f"{where}: the first frame does not decode")
+    return int(img.shape[1]), int(img.shape[0])
+
+
+def _session_info(
+    src: BagSource, res: Resolution, options: ImportOptions, size: tuple[int, int]
+) -> SessionInfo:
+    from acquisition.writer import software_version
+
+    if SESSION_CUSTOM_DATA in src.custom_data:
+        try:
+            info = SessionInfo.model_validate_json(src.custom_data[SESSION_CUSTOM_DATA])
+        except ValueError as exc:
+            raise BagImportError(
+                f"{src.path}: custom_data {SESSION_CUSTOM_DATA} is not a session info ({exc})"
+            ) from exc
+        if options.clip is not None:
+            info = info.model_copy(update={"clip": clip_from_name(options.clip)})
+        return info
+    clip = clip_from_name(options.clip or bag_stem(src.path))
+    generation = "dVRK 1.x (ROS 1 names)" if res.profile == "study" else "dVRK 2.x (CRTK names)"
+    force_topic = res.topics["force"]
+    return SessionInfo(
+        clip=clip,
+        notes=f"imported from {src.path.name} (profile {res.profile}, arm {res.arm})",
+        start_time_ns=max(0, src.start_time_ns()),
+        rig=placeholder_geometry(*size),
+        devices={
+            "force_sensor": DeviceInfo(
+                driver="rosbag", address=force_topic, model=src.types[force_topic]
+            ),
+            "psm": DeviceInfo(driver="rosbag", address=res.arm, model=generation),
+            "camera": DeviceInfo(
+                driver="rosbag", address=res.topics["camera"], model=f"{size[0]}x{size[1]}"
+            ),
+        },
+        software_version=software_version(),
+    )
+
+
+class _Streams:
+    """Converts each role's messages and writes them; holds the twist/pose pairing."""
+
+    def __init__(self, writer: SessionWriter, res: Resolution, info: SessionInfo, where: str):
+        self.w = writer
+        self.res = res
+        self.where = where
+        self.kin = cv.kinematics_for(info.clip.tool) if "jacobian" not in res.topics else None
+        self.poses: deque[tuple[float, np.ndarray]] = deque(maxlen=POSE_RING)
+        self.pending: deque[tuple[float, int, float | None, np.ndarray, np.ndarray]] = deque()
+        self.frames: Counter[str] = Counter()
+        self.sizes: dict[str, tuple[int, int]] = {}
+        self.counts: Counter[str] = Counter()
+        self.no_clock: Counter[str] = Counter()
+        self.first_ns: int | None = None
+        self.last_ns = 0
+
+    def _clock(self, role: str, msg: Any) -> float | None:
+        t = cv.stamp_s(msg)
+        if t is None:
+            self.no_clock[role] += 1
+        return t
+
+    def handle(self, role: str, t_ns: int, msg: Any) -> None:
+        """Write one message of ``role`` received at ``t_ns``."""
+        self.counts[role] += 1
+        if self.first_ns is None:
+            self.first_ns = t_ns
+        self.last_ns = max(self.last_ns, t_ns)
+        where = f"{self.where}: topic {self.res.topics[role]}"
+        if role == "force":
+            self._clock(role, msg)
+            self.w.write_json(tp.FORCE, cv.wrench_json(msg, "sensor"), t_ns)
+        elif role in _DIRECT:
+            self._clock(role, msg)
+            self.w.write_json(_DIRECT[role], cv.joints_json(msg, cv.JOINT_NAMES[role], where), t_ns)
+            if role == "measured_js" and self.kin is not None:
+                q = [float(v) for v in np.asarray(msg.position, dtype=np.float64)[:6]]
+                data = cv.computed_jacobian_json(self.kin, q, cv.stamp_s(msg))
+                self.w.write_json(tp.PSM_JACOBIAN, data, t_ns)
+        elif role == "measured_cp":
+            dt = self._clock(role, msg)
+            self.w.write_json(tp.PSM_MEASURED_CP, cv.pose_json(msg), t_ns)
+            _pos, quat = cv.pose_parts(msg)
+            instant = dt if dt is not None else t_ns * 1e-9
+            self.poses.append((instant, cv.quat_to_matrix(quat)))
+            self._resolve(instant)
+        elif role == "body_twist":
+            lin, ang = cv.twist_parts(msg)
+            self.w.write_json(
+                tp.PSM_MEASURED_CV, cv.twist_json(self._clock(role, msg), lin, ang), t_ns
+            )
+        elif role == "base_twist":
+            dt = self._clock(role, msg)
+            lin, ang = cv.twist_parts(msg)
+            instant = dt if dt is not None else t_ns * 1e-9
+            self.pending.append((instant, t_ns, dt, lin, ang))
+            latest = self.poses[-1][0] if self.poses else -np.inf
+            self._resolve(latest)
+        elif role == "wrench":
+            self._clock(role, msg)
+            self.w.write_json(tp.PSM_MEASURED_CF, cv.wrench_json(msg, "body"), t_ns)
+        elif role == "jacobian":
+            self.w.write_json(tp.PSM_JACOBIAN, cv.jacobian_json(msg, where), t_ns)
+        elif role in ("camera", "camera_right"):
+            self._frame(role, t_ns, msg, where)
+
+    def _frame(self, role: str, t_ns: int, msg: Any, where: str) -> None:
+        image_topic, info_topic, frame_id = (
+            (tp.CAMERA_IMAGE, tp.CAMERA_FRAME_INFO, "camera_left")
+            if role == "camera"
+            else (tp.CAMERA_RIGHT_IMAGE, tp.CAMERA_RIGHT_FRAME_INFO, "camera_right")
+        )
+        data = bytes(msg.data)  # kept as it is: no re-encoding
+        fmt = cv.image_format(data, str(msg.format), where)
+        if role not in self.sizes:
+            self.sizes[role] = _image_size(data, where)
+        index = self.frames[role]
+        self.frames[role] += 1
+        dt = self._clock(role, msg)
+        self.w.write_image(image_topic, data, fmt, t_ns, frame_id=frame_id, sequence=index)
+        info = cv.frame_info_json(index, dt, self.sizes[role], fmt)
+        self.w.write_json(info_topic, info, t_ns, sequence=index)
+
+    def _resolve(self, up_to: float, *, force: bool = False) -> None:
+        """Convert waiting twists whose instant's pose has arrived (all of them if ``force``)."""
+        while self.pending and (
+            force or self.pending[0][0] <= up_to or len(self.pending) > MAX_PENDING_TWISTS
+        ):
+            instant, t_ns, dt, lin, ang = self.pending.popleft()
+            if not self.poses:
+                raise MissingRoleError(
+                    f"{self.where}: a base-oriented twist before any pose on "
+                    f"{self.res.topics['measured_cp']}; cannot rotate it into the body frame"
+                )
+            rot = min(self.poses, key=lambda p: abs(p[0] - instant))[1]
+            self.w.write_json(tp.PSM_MEASURED_CV, cv.twist_json(dt, lin, ang, rot), t_ns)
+
+    def finish(self) -> None:
+        """Flush the twists still waiting."""
+        self._resolve(np.inf, force=True)
+
+
+def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) -> ImportResult:
+    """Import one bag into ``out_dir/CLIP.mcap``; on any error nothing is left in ``out_dir``."""
+    options = options or ImportOptions()
+    path = Path(path)
+    with BagSource(path) as src:
+        res = resolve(
+            str(path), src.types, profile=options.profile, arm=options.arm, maps=options.maps
+        )
+        first = src.first(res.topics["camera"])
+        if first is None:
+            raise MissingRoleError(
+                f"{path}: topic {res.topics['camera']} (role camera) has no frames"
+            )
+        where = f"{path}: topic {res.topics['camera']}"
+        cv.image_format(bytes(first.data), str(first.format), where)
+        size = _image_size(bytes(first.data), where)
+        info = _session_info(src, res, options, size)
+        out = Path(out_dir) / f"{info.clip.name}.mcap"
+        if out.exists():
+            raise SessionExistsError(f"{out}: a session file is already there; not overwriting")
+        sha = sha256_bag(path)
+        by_topic = {topic: role for role, topic in res.topics.items()}
+        with session_out(out, info) as w:
+            streams = _Streams(w, res, info, str(path))
+            for topic, t_ns, msg in src.messages(by_topic):
+                try:
+                    streams.handle(by_topic[topic], t_ns, msg)
+                except AttributeError as exc:
+                    raise WrongTypeError(
+                        f"{path}: topic {topic}: a message without the fields of its role ({exc})"
+                    ) from exc
+            streams.finish()
+            for role in ("force", "measured_js", "measured_cp", "camera"):
+                if streams.counts[role] == 0:
+                    raise MissingRoleError(
+                        f"{path}: topic {res.topics[role]} (role {role}) is empty"
+                    )
+            w.add_metadata(
+                tp.IMPORT_METADATA,
+                {
+                    "source_path": str(path.resolve()),
+                    "source_sha256": sha,
+                    "source_kind": src.kind,
+                    "profile": res.profile,
+                    "profile_chosen": "auto" if res.auto else "given",
+                    "arm": res.arm,
+                    "mapping": json.dumps(res.topics, sort_keys=True),
+                    "jacobian": (
+                        f"from {res.topics['jacobian']}"
+                        if "jacobian" in res.topics
+                        else "computed from measured joints (tool kinematic model)"
+                    ),
+                    "twist": (
+                        f"body twist from {res.topics['body_twist']}, as is"
+                        if "body_twist" in res.topics
+                        else f"{res.topics['base_twist']} rotated into the body frame by the pose"
+                    ),
+                    "messages": json.dumps(dict(streams.counts), sort_keys=True),
+                    "without_device_clock": json.dumps(dict(streams.no_clock), sort_keys=True),
+                    "warnings": json.dumps(src.warnings),
+                },
+            )
+        bag_seconds = (
+            ((streams.last_ns - (streams.first_ns or 0)) / 1e9) if streams.first_ns else 0.0
+        )
+        return ImportResult(
+            source=path,
+            session=out,
+            clip=info.clip.name,
+            profile=res.profile,
+            auto=res.auto,
+            arm=res.arm,
+            topics=dict(res.topics),
+            messages=sum(streams.counts.values()),
+            bag_seconds=bag_seconds,
+            warnings=list(src.warnings),
+        )
+
+
+def import_bags(
+    paths: Sequence[Path],
+    out_dir: Path,
+    options: ImportOptions | None = None,
+    *,
+    workers: int = 1,
+    on_done: Callable[[ImportResult], None] | None = None,
+) -> list[ImportResult]:
+    """Import every bag of ``paths`` (bags, or folders of bags); ``workers`` > 1 uses a process
+    pool (one bag per task). The clip names are checked for clashes before anything is written."""
+    options = options or ImportOptions()
+    bags = find_bags(paths)
+    if options.clip is not None and len(bags) > 1:
+        raise BagImportError(
+            f"--clip {options.clip} names one clip but {len(bags)} bags were given"
+        )
+    results: list[ImportResult] = []
+    if workers <= 1 or len(bags) <= 1:
+        for bag in bags:
+            r = import_bag(bag, out_dir, options)
+            results.append(r)
+            if on_done is not None:
+                on_done(r)
+        return results
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(import_bag, bag, out_dir, options) for bag in bags]
+        for fut in futures:
+            r = fut.result()
+            results.append(r)
+            if on_done is not None:
+                on_done(r)
+    return results

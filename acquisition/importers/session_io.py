@@ -1,0 +1,31 @@
+"""The importer's and exporter's only contact with session files: the one writer and reader.
+
+Everything the importers write goes through ``SessionWriter``; an import that fails removes
+its ``.partial`` file, so nothing half-written stays in the output folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from pathlib import Path
+
+from acquisition.writer import SessionWriter, partial_path
+from dataset.reader import SessionReader
+from schemas.session import SessionInfo
+
+__all__ = ["SessionReader", "SessionWriter", "session_out"]
+
+
+@contextlib.contextmanager
+def session_out(path: Path, info: SessionInfo) -> Iterator[SessionWriter]:
+    """A writer for ``path`` that renames it into place on success and leaves nothing on error."""
+    writer = SessionWriter(path, info)
+    try:
+        yield writer
+    except BaseException:
+        with contextlib.suppress(Exception):
+            writer.close()
+        partial_path(path).unlink(missing_ok=True)
+        raise
+    writer.finish()
