@@ -8,6 +8,8 @@ from cli import (
     curate_cmd,
     dataset_cmd,
     demo_cmd,
+    export_cmd,
+    import_cmd,
     inspect_cmd,
     record_cmd,
     score_cmd,
@@ -32,6 +34,8 @@ for module in (
     train_cmd,
     score_cmd,
     demo_cmd,
+    import_cmd,
+    export_cmd,
 ):
     module.register(app)
 

@@ -161,7 +161,9 @@ def _receive_s(log_time_ns: I64, start_ns: int) -> F64:
 def _fit_device(
     device: str, device_time_s: F64, log_time_ns: I64, start_ns: int
 ) -> ClockFit | None:
-    if device_time_s.size == 0 or not np.all(np.isfinite(device_time_s)):
+    # Samples without a device time (an imported bag's zero stamps) are left out of the fit;
+    # a stream with none at all is timed by its receive times.
+    if not np.any(np.isfinite(device_time_s)):
         return None
     try:
         return fit_clock(device, device_time_s, _receive_s(log_time_ns, start_ns))
@@ -172,8 +174,9 @@ def _fit_device(
 def _times(
     fit: ClockFit | None, device_time_s: F64, log_time_ns: I64, start_ns: int
 ) -> StreamTimes:
-    """Mapped device times where the stream has them all, else receive times."""
-    if fit is not None and device_time_s.size and np.all(np.isfinite(device_time_s)):
+    """Mapped device times where the stream has any (NaN for a sample without one: curation
+    leaves it out), else receive times."""
+    if fit is not None and np.any(np.isfinite(device_time_s)):
         return StreamTimes(fit.to_host_s(device_time_s), "device")
     return StreamTimes(_receive_s(log_time_ns, start_ns), "receive")
 
@@ -223,6 +226,9 @@ def align_clip(
     cam_fit = fits["camera"]
     if cam_fit is not None:
         frame_t = cam_fit.to_host_s(cam.device_time_s)
+        # A frame without a device time is placed by its receive time.
+        receive_t = _receive_s(cam.log_time_ns, start_ns) - latency["camera"]
+        frame_t = np.where(np.isfinite(frame_t), frame_t, receive_t)
     else:
         frame_t = _receive_s(cam.log_time_ns, start_ns) - latency["camera"]
     fps = 1.0 / median_period_s(np.sort(frame_t)) if frame_t.size > 1 else 30.0
@@ -240,7 +246,7 @@ def align_clip(
         t = _times(fit, arr_times[0], arr_times[1], start_ns).host_s
         v = np.array(values, dtype=np.float64).reshape(t.size, -1)
         v[:, ~np.any(np.isfinite(v), axis=0)] = 0.0  # a field the source never sends
-        keep = np.all(np.isfinite(v), axis=1)
+        keep = np.all(np.isfinite(v), axis=1) & np.isfinite(t)
         if valid is not None:
             keep &= valid
         return resample(
@@ -257,7 +263,8 @@ def align_clip(
     if params.refine_force_offset and force_fit is not None:
         ft = _times(force_fit, f.device_time_s, f.log_time_ns, start_ns).host_s
         pt = _times(psm_fit, pw.device_time_s, pw.log_time_ns, start_ns).host_s
-        shift, corr = refine_offset_s(ft, f.force_n, pt, pw.force_n)
+        fok, pok = np.isfinite(ft), np.isfinite(pt)
+        shift, corr = refine_offset_s(ft[fok], f.force_n[fok], pt[pok], pw.force_n[pok])
         if corr < MIN_REFINE_CORRELATION:
             shift = 0.0  # the robot's estimate does not follow the sensor well enough to trust
         force_fit = force_fit.shifted(shift)

@@ -13,10 +13,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
-import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
+from ruamel.yaml import YAML, YAMLError
 
 from acquisition.importers import ros1_active
 from acquisition.importers.errors import NotABagError
@@ -179,8 +179,8 @@ def _normalise_type(msgtype: str) -> str:
 def _ros2_custom_data(path: Path) -> dict[str, str]:
     """``custom_data`` of a ROS 2 bag's ``metadata.yaml`` (empty when it has none)."""
     try:
-        meta = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError):
+        meta = YAML(typ="safe").load(path.read_text())
+    except (OSError, YAMLError):
         return {}
     info = meta.get("rosbag2_bagfile_information", {}) if isinstance(meta, dict) else {}
     data = info.get("custom_data") if isinstance(info, dict) else None
