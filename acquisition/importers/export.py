@@ -111,6 +111,8 @@ class BagLayout:
     """Session topics whose ``header.stamp`` is written as 0 (the study's force publisher)."""
     jacobian: bool = True
     custom_session: bool = True
+    chunk_bytes: int = 1 << 20
+    """ROS 1 only: uncompressed chunk size (``rosbag record``'s default is 768 KiB)."""
 
 
 class MessageFactory:
@@ -203,12 +205,13 @@ class MessageFactory:
 class BagSink:
     """A ROS 1 bag or a ROS 2 bag folder being written; topics registered on first use."""
 
-    def __init__(self, path: Path, storage: Storage) -> None:
+    def __init__(self, path: Path, storage: Storage, chunk_bytes: int = 1 << 20) -> None:
         self.path = path
         self.ros1 = storage == "ros1"
         self.factory = MessageFactory(self.ros1)
         if self.ros1:
             self._w: Any = Ros1Writer(path)
+            self._w.chunk_threshold = chunk_bytes
         else:
             plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
             self._w = Ros2Writer(path, version=8, storage_plugin=plugin)
@@ -247,7 +250,7 @@ def export_session(session: Path, out: Path, layout: BagLayout | None = None) ->
         raise SessionExistsError(f"{out}: already there; not overwriting")
     names = {k: v.format(arm=layout.arm) for k, v in LAYOUTS[layout.layout].items()}
     out.parent.mkdir(parents=True, exist_ok=True)
-    sink = BagSink(out, layout.storage)
+    sink = BagSink(out, layout.storage, layout.chunk_bytes)
     try:
         with SessionReader(session) as reader:
             if layout.custom_session:

@@ -268,12 +268,15 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
         if out.exists():
             raise SessionExistsError(f"{out}: a session file is already there; not overwriting")
         sha = sha256_bag(path)
-        by_topic = {topic: role for role, topic in res.topics.items()}
+        by_topic: dict[str, list[str]] = {}
+        for role, topic in res.topics.items():
+            by_topic.setdefault(topic, []).append(role)
         with session_out(out, info) as w:
             streams = _Streams(w, res, info, str(path))
             for topic, t_ns, msg in src.messages(by_topic):
                 try:
-                    streams.handle(by_topic[topic], t_ns, msg)
+                    for role in by_topic[topic]:
+                        streams.handle(role, t_ns, msg)
                 except AttributeError as exc:
                     raise WrongTypeError(
                         f"{path}: topic {topic}: a message without the fields of its role ({exc})"

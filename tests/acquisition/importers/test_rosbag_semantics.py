@@ -128,9 +128,7 @@ def test_jacobian_is_computed_from_joints_when_the_bag_has_none(
     np.testing.assert_allclose(s.jacobian.data.reshape(-1, 36), model.reshape(-1, 36), atol=1e-12)
     # The simulator's own Jacobian (from the same model at the true joints) agrees closely.
     np.testing.assert_allclose(s.jacobian.data, truth.jacobian.data, atol=1e-3)
-    np.testing.assert_allclose(
-        s.jacobian.device_time_s, truth.measured_js.device_time_s, atol=1e-8
-    )
+    np.testing.assert_allclose(s.jacobian.device_time_s, truth.measured_js.device_time_s, atol=1e-8)
 
 
 def test_jpeg_frames_are_kept_byte_for_byte(truth: SessionArrays, imported: SessionArrays) -> None:
