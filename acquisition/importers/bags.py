@@ -16,7 +16,8 @@ from typing import Any, Self
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
-from ruamel.yaml import YAML, YAMLError
+from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
 
 from acquisition.importers import ros1_active
 from acquisition.importers.errors import NotABagError

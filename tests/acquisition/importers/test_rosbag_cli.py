@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from typer.testing import CliRunner
 
 from acquisition.importers import ros1_active
@@ -109,7 +109,7 @@ def test_an_unindexed_bag_imports_up_to_its_last_whole_chunk(study: Path, tmp_pa
     cut = offsets[-2] + 100  # inside the second-to-last chunk
     active = tmp_path / "C_M1_T1_2.bag.active"
     active.write_bytes(data[:cut])
-    with pytest.raises(Exception), AnyReader([active]):  # noqa: B017, PT011 (rosbags' own error)
+    with pytest.raises(AnyReaderError), AnyReader([active]):
         pass
     code, out = _run("import", "rosbag", str(active), "--out", str(tmp_path / "s"))
     assert code == 0, out
@@ -202,5 +202,5 @@ def test_several_arms_need_arm(tmp_path: Path) -> None:
     )
     del bag
     assert "several arms (PSM1, PSM2)" in _fails(tmp_path, str(two))
-    code, out = _run("import", "rosbag", str(two), "--arm", "PSM2", "--out", str(tmp_path / "ok"))
+    _code, out = _run("import", "rosbag", str(two), "--arm", "PSM2", "--out", str(tmp_path / "ok"))
     assert "role 'setpoint_js'" in out  # PSM2's desired joints were renamed away
