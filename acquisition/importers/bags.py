@@ -94,7 +94,6 @@ class BagSource:
         self.warnings: list[str] = []
         self.custom_data: dict[str, str] = {}
         self._reader: AnyReader | None = None
-        self._typestore = get_typestore(Stores.ROS1_NOETIC)
         self._active: ros1_active.ScanResult | None = None
         self.types: dict[str, str] = {}
         if self.kind == "ros1-active":
@@ -159,7 +158,7 @@ class BagSource:
             for conn, t, raw in reader.messages(connections=conns):
                 yield conn.topic, t, reader.deserialize(raw, conn.msgtype)
             return
-        deser = self._typestore.deserialize_ros1
+        deser = get_typestore(Stores.ROS1_NOETIC).deserialize_ros1  # standard types only
         for c, t, raw in ros1_active.scan(self.path, ros1_active.ScanResult()):
             if c.topic in wanted:
                 yield c.topic, t, deser(raw, _normalise_type(c.msgtype))

@@ -39,6 +39,23 @@ def stamp_s(msg: Any) -> float | None:
     return float(st.sec) + float(st.nanosec) * 1e-9
 
 
+def _num(value: float | None) -> str:
+    """A JSON number (``null`` for ``None``); ``repr`` is the shortest round-trip form, as
+    ``json.dumps`` writes it."""
+    return "null" if value is None else repr(float(value))
+
+
+def _nums(values: list[float]) -> str:
+    return ",".join([repr(v) for v in values])
+
+
+def _finite(text: str, where: str) -> str:
+    # repr of a finite float never holds an "n"; "nan" and "inf" do.
+    if "n" in text:
+        raise WrongTypeError(f"{where}: a value that is not a finite number ({text[:80]})")
+    return text
+
+
 def _vec(v: Any) -> list[float]:
     return [float(v.x), float(v.y), float(v.z)]
 
@@ -47,21 +64,25 @@ def _dumps(obj: dict[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
-def wrench_json(msg: Any, frame_id: str) -> bytes:
+def wrench_json(msg: Any, frame_id: str, where: str = "wrench") -> bytes:
     """A ``WrenchStamped`` → ``forcekit.WrenchSample`` (``frame_id`` 'sensor' or 'body')."""
     w = msg.wrench
-    return _dumps(
-        {
-            "frame_id": frame_id,
-            "device_time_s": stamp_s(msg),
-            "force_n": _vec(w.force),
-            "torque_nm": _vec(w.torque),
-        }
-    )
+    f, t = w.force, w.torque
+    values = _finite(_nums([f.x, f.y, f.z, t.x, t.y, t.z]), where).split(",")
+    return (
+        f'{{"frame_id":"{frame_id}","device_time_s":{_num(stamp_s(msg))},'
+        f'"force_n":[{",".join(values[:3])}],"torque_nm":[{",".join(values[3:])}]}}'
+    ).encode()
 
 
 def _floats(values: Any) -> list[float]:
-    return [float(x) for x in np.asarray(values, dtype=np.float64).ravel()]
+    if isinstance(values, np.ndarray):
+        out: list[float] = values.astype(np.float64, copy=False).ravel().tolist()
+        return out
+    return [float(x) for x in values]
+
+
+_NAMES_JSON: dict[tuple[str, ...], str] = {}
 
 
 def joints_json(msg: Any, names: tuple[str, ...], where: str) -> bytes:
@@ -74,15 +95,15 @@ def joints_json(msg: Any, names: tuple[str, ...], where: str) -> bytes:
     pos = _floats(msg.position)
     if len(pos) < n:
         raise WrongTypeError(f"{where}: a joint state with {len(pos)} positions; expected {n}")
-    return _dumps(
-        {
-            "device_time_s": stamp_s(msg),
-            "name": list(names),
-            "position": pos[:n],
-            "velocity": _floats(msg.velocity)[:n],
-            "effort": _floats(msg.effort)[:n],
-        }
-    )
+    p = _nums(pos[:n])
+    v = _nums(_floats(msg.velocity)[:n])
+    e = _nums(_floats(msg.effort)[:n])
+    _finite(p + v + e, where)
+    body = f'"position":[{p}],"velocity":[{v}],"effort":[{e}]'
+    names_json = _NAMES_JSON.get(names)
+    if names_json is None:
+        names_json = _NAMES_JSON.setdefault(names, json.dumps(list(names)))
+    return (f'{{"device_time_s":{_num(stamp_s(msg))},"name":{names_json},{body}}}').encode()
 
 
 def pose_parts(msg: Any) -> tuple[list[float], list[float]]:

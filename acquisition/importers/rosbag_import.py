@@ -11,7 +11,7 @@ import json
 import re
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -176,7 +176,7 @@ class _Streams:
         where = f"{self.where}: topic {self.res.topics[role]}"
         if role == "force":
             self._clock(role, msg)
-            self.w.write_json(tp.FORCE, cv.wrench_json(msg, "sensor"), t_ns)
+            self.w.write_json(tp.FORCE, cv.wrench_json(msg, "sensor", where), t_ns)
         elif role in _DIRECT:
             self._clock(role, msg)
             self.w.write_json(_DIRECT[role], cv.joints_json(msg, cv.JOINT_NAMES[role], where), t_ns)
@@ -205,7 +205,7 @@ class _Streams:
             self._resolve(latest)
         elif role == "wrench":
             self._clock(role, msg)
-            self.w.write_json(tp.PSM_MEASURED_CF, cv.wrench_json(msg, "body"), t_ns)
+            self.w.write_json(tp.PSM_MEASURED_CF, cv.wrench_json(msg, "body", where), t_ns)
         elif role == "jacobian":
             self.w.write_json(tp.PSM_JACOBIAN, cv.jacobian_json(msg, where), t_ns)
         elif role in ("camera", "camera_right"):
@@ -267,66 +267,77 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
         out = Path(out_dir) / f"{info.clip.name}.mcap"
         if out.exists():
             raise SessionExistsError(f"{out}: a session file is already there; not overwriting")
-        sha = sha256_bag(path)
+        # The bag's hash is taken beside the import (hashlib works outside the GIL).
+        hasher = ThreadPoolExecutor(max_workers=1)
+        sha_future = hasher.submit(sha256_bag, path)
         by_topic: dict[str, list[str]] = {}
         for role, topic in res.topics.items():
             by_topic.setdefault(topic, []).append(role)
-        with session_out(out, info) as w:
-            streams = _Streams(w, res, info, str(path))
-            for topic, t_ns, msg in src.messages(by_topic):
-                try:
-                    for role in by_topic[topic]:
-                        streams.handle(role, t_ns, msg)
-                except AttributeError as exc:
-                    raise WrongTypeError(
-                        f"{path}: topic {topic}: a message without the fields of its role ({exc})"
-                    ) from exc
-            streams.finish()
-            for role in ("force", "measured_js", "measured_cp", "camera"):
-                if streams.counts[role] == 0:
-                    raise MissingRoleError(
-                        f"{path}: topic {res.topics[role]} (role {role}) is empty"
-                    )
-            w.add_metadata(
-                tp.IMPORT_METADATA,
-                {
-                    "source_path": str(path.resolve()),
-                    "source_sha256": sha,
-                    "source_kind": src.kind,
-                    "profile": res.profile,
-                    "profile_chosen": "auto" if res.auto else "given",
-                    "arm": res.arm,
-                    "mapping": json.dumps(res.topics, sort_keys=True),
-                    "jacobian": (
-                        f"from {res.topics['jacobian']}"
-                        if "jacobian" in res.topics
-                        else "computed from measured joints (tool kinematic model)"
-                    ),
-                    "twist": (
-                        f"body twist from {res.topics['body_twist']}, as is"
-                        if "body_twist" in res.topics
-                        else f"{res.topics['base_twist']} rotated into the body frame by the pose"
-                    ),
-                    "messages": json.dumps(dict(streams.counts), sort_keys=True),
-                    "without_device_clock": json.dumps(dict(streams.no_clock), sort_keys=True),
-                    "warnings": json.dumps(src.warnings),
-                },
-            )
-        bag_seconds = (
-            ((streams.last_ns - (streams.first_ns or 0)) / 1e9) if streams.first_ns else 0.0
-        )
-        return ImportResult(
-            source=path,
-            session=out,
-            clip=info.clip.name,
-            profile=res.profile,
-            auto=res.auto,
-            arm=res.arm,
-            topics=dict(res.topics),
-            messages=sum(streams.counts.values()),
-            bag_seconds=bag_seconds,
-            warnings=list(src.warnings),
-        )
+        try:
+            with session_out(out, info) as w:
+                streams = _Streams(w, res, info, str(path))
+                for topic, t_ns, msg in src.messages(by_topic):
+                    try:
+                        for role in by_topic[topic]:
+                            streams.handle(role, t_ns, msg)
+                    except AttributeError as exc:
+                        raise WrongTypeError(
+                            f"{path}: topic {topic}: a message without the fields of its role "
+                            f"({exc})"
+                        ) from exc
+                streams.finish()
+                for role in ("force", "measured_js", "measured_cp", "camera"):
+                    if streams.counts[role] == 0:
+                        raise MissingRoleError(
+                            f"{path}: topic {res.topics[role]} (role {role}) is empty"
+                        )
+                w.add_metadata(
+                    tp.IMPORT_METADATA,
+                    _import_record(src, res, streams, sha_future.result()),
+                )
+        finally:
+            hasher.shutdown(wait=True)
+    span_ns = streams.last_ns - (streams.first_ns or 0)
+    return ImportResult(
+        source=path,
+        session=out,
+        clip=info.clip.name,
+        profile=res.profile,
+        auto=res.auto,
+        arm=res.arm,
+        topics=dict(res.topics),
+        messages=sum(streams.counts.values()),
+        bag_seconds=span_ns / 1e9 if streams.first_ns is not None else 0.0,
+        warnings=list(src.warnings),
+    )
+
+
+def _import_record(
+    src: BagSource, res: Resolution, streams: _Streams, sha256: str
+) -> dict[str, str]:
+    """The ``import`` metadata record: where the session came from and how it was read."""
+    return {
+        "source_path": str(src.path.resolve()),
+        "source_sha256": sha256,
+        "source_kind": src.kind,
+        "profile": res.profile,
+        "profile_chosen": "auto" if res.auto else "given",
+        "arm": res.arm,
+        "mapping": json.dumps(res.topics, sort_keys=True),
+        "jacobian": (
+            f"from {res.topics['jacobian']}"
+            if "jacobian" in res.topics
+            else "computed from measured joints (tool kinematic model)"
+        ),
+        "twist": (
+            f"body twist from {res.topics['body_twist']}, as is"
+            if "body_twist" in res.topics
+            else f"{res.topics['base_twist']} rotated into the body frame by the pose"
+        ),
+        "messages": json.dumps(dict(streams.counts), sort_keys=True),
+        "without_device_clock": json.dumps(dict(streams.no_clock), sort_keys=True),
+        "warnings": json.dumps(src.warnings),
+    }
 
 
 def import_bags(
