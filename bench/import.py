@@ -158,7 +158,8 @@ def main() -> None:
             t = time.perf_counter()
             n, size = make_bag(bag, args.seconds)
             print(
-                f"bag: {n} messages, {size / 1e6:.0f} MB, {args.seconds:.0f} s; made in {time.perf_counter() - t:.1f} s"
+                f"bag: {n} messages, {size / 1e6:.0f} MB, {args.seconds:.0f} s; "
+                f"made in {time.perf_counter() - t:.1f} s"
             )
         used = {
             "/force_sensor",
