@@ -349,13 +349,15 @@ def import_bags(
     on_done: Callable[[ImportResult], None] | None = None,
 ) -> list[ImportResult]:
     """Import every bag of ``paths`` (bags, or folders of bags); ``workers`` > 1 uses a process
-    pool (one bag per task). The clip names are checked for clashes before anything is written."""
+    pool (one bag per task). Two bags named for the same clip are refused before anything is
+    written."""
     options = options or ImportOptions()
     bags = find_bags(paths)
     if options.clip is not None and len(bags) > 1:
         raise BagImportError(
             f"--clip {options.clip} names one clip but {len(bags)} bags were given"
         )
+    _check_clashes(bags)
     results: list[ImportResult] = []
     if workers <= 1 or len(bags) <= 1:
         for bag in bags:
@@ -372,3 +374,15 @@ def import_bags(
             if on_done is not None:
                 on_done(r)
     return results
+
+
+def _check_clashes(bags: Sequence[Path]) -> None:
+    seen: dict[str, Path] = {}
+    for bag in bags:
+        try:
+            name = clip_from_name(bag_stem(bag)).name
+        except BagImportError:
+            continue  # reported when that bag is imported
+        if name in seen:
+            raise BagImportError(f"{seen[name]} and {bag} are both clip {name}; import them apart")
+        seen[name] = bag

@@ -204,3 +204,11 @@ def test_several_arms_need_arm(tmp_path: Path) -> None:
     assert "several arms (PSM1, PSM2)" in _fails(tmp_path, str(two))
     _code, out = _run("import", "rosbag", str(two), "--arm", "PSM2", "--out", str(tmp_path / "ok"))
     assert "role 'setpoint_js'" in out  # PSM2's desired joints were renamed away
+
+
+def test_two_bags_of_one_clip_are_refused_before_writing(study: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "bags"
+    folder.mkdir()
+    shutil.copy(study, folder / "C_M1_T1_2.bag")
+    shutil.copy(study, folder / "C_M1_T1_02.bag")
+    assert "are both clip C_M1_T1_02" in _fails(tmp_path, str(folder))
