@@ -24,7 +24,7 @@ from acquisition.importers import conversion as cv
 from acquisition.importers.bags import BagSource, bag_stem, find_bags, sha256_bag
 from acquisition.importers.errors import BagImportError, MissingRoleError, WrongTypeError
 from acquisition.importers.profiles import Resolution, resolve
-from acquisition.importers.session_io import SessionWriter, session_out
+from acquisition.importers.session_io import SessionWriter, session_out, software_version
 from schemas import topics as tp
 from schemas.conditions import ClipName
 from schemas.session import CropBox, DeviceInfo, Pose, RigGeometry, SessionInfo
@@ -111,8 +111,6 @@ def _image_size(data: bytes, where: str) -> tuple[int, int]:
 def _session_info(
     src: BagSource, res: Resolution, options: ImportOptions, size: tuple[int, int]
 ) -> SessionInfo:
-    from acquisition.writer import software_version
-
     if SESSION_CUSTOM_DATA in src.custom_data:
         try:
             info = SessionInfo.model_validate_json(src.custom_data[SESSION_CUSTOM_DATA])

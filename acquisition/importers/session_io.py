@@ -10,11 +10,11 @@ import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from acquisition.writer import SessionWriter, partial_path
+from acquisition.writer import SessionWriter, partial_path, software_version
 from dataset.reader import SessionReader
 from schemas.session import SessionInfo
 
-__all__ = ["SessionReader", "SessionWriter", "session_out"]
+__all__ = ["SessionReader", "SessionWriter", "session_out", "software_version"]
 
 
 @contextlib.contextmanager
