@@ -1,7 +1,6 @@
-"""``acq export``: write runs and datasets in formats other tools take as they are.
+"""``acq export``: write runs and sessions in formats other tools take as they are.
 
-A typer group; each format is one command in it (``acq export onnx``). Another format adds its
-command to ``export_app`` the same way.
+A typer group; each format is one command in it (``acq export onnx``, ``acq export rosbag2``).
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ from cli.errors import domain_errors, fail
 
 export_app = typer.Typer(
     name="export",
-    help="Write a run or a dataset in a format other tools read (ONNX, ...).",
+    help="Write a run or sessions in a format other tools read (ONNX, ROS 2 bags).",
     no_args_is_help=True,
 )
 
@@ -80,7 +79,28 @@ def onnx(
     )
 
 
+def rosbag2(
+    sessions: Annotated[list[Path], typer.Argument(help="Session files (.mcap).")],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder for the bags (one folder each).")
+    ],
+    arm: Annotated[str, typer.Option(help="Arm namespace of the CRTK topics.")] = "PSM1",
+) -> None:
+    """Write each session as a ROS 2 bag (MCAP storage, CRTK names, standard messages).
+
+    Example: acq export rosbag2 sessions/C_M1_T1_03.mcap --out bags/
+    """
+    from acquisition.importers.export import export_sessions
+
+    console = Console(stderr=True)
+    with domain_errors():
+        outs = export_sessions(list(sessions), out, arm=arm)
+    for o in outs:
+        console.print(f"wrote {o}")
+
+
 export_app.command("onnx")(onnx)
+export_app.command("rosbag2")(rosbag2)
 
 
 def register(app: typer.Typer) -> None:
