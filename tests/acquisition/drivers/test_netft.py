@@ -231,6 +231,7 @@ def test_buffered_mode_gives_one_sample_per_record_in_order() -> None:
         open_driver(fake) as driver,
     ):
         samples = read_until(driver, 200)
+        fake.stop()  # the sender has finished: its counters are settled
         datagrams, records = fake.datagrams_sent, fake.records_sent
     seq = [s.sequence for s in samples]
     assert seq[:200] == list(range(1, 201))

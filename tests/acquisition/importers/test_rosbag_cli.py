@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from acquisition.importers import ros1_active
 from cli.app import app
 from schemas import topics as tp
+from schemas.session import SessionInfo
 from sessions.arrays import SessionArrays
 from tests.acquisition.importers import fixtures_bags as fb
 
@@ -69,7 +70,11 @@ def test_export_then_import_gives_back_the_same_signals(tmp_path: Path) -> None:
     back = tmp_path / "sessions" / "C_M1_T1_02.mcap"
     _same_signals(fb.arrays(fb.CLIP_A), fb.arrays(back))
     original, again = fb.metadata(fb.CLIP_A), fb.metadata(back)
-    assert original[tp.SESSION_METADATA]["json"] == again[tp.SESSION_METADATA]["json"]
+    # Compared as session info: a fixture written before a field with a default existed
+    # serialises without it, the re-imported session with it.
+    assert SessionInfo.model_validate_json(
+        original[tp.SESSION_METADATA]["json"]
+    ) == SessionInfo.model_validate_json(again[tp.SESSION_METADATA]["json"])
 
 
 def test_ros2_sqlite3_bags_import(study: Path, tmp_path: Path) -> None:

@@ -52,7 +52,7 @@ def _line(proc: subprocess.Popen[str], pattern: str, timeout_s: float) -> re.Mat
 
 
 def test_fake_netft_shows_a_changed_rate_and_stops_on_sigterm_without_a_traceback() -> None:
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     env = {**os.environ, "PYTHONPATH": str(root)}
     argv = [sys.executable, "-c", "from cli.app import main; main()", "fake", "netft"]
     argv += ["--port", "0", "--http-port", "0", "--tcp-port", "0", "--clip-seconds", "1"]
