@@ -11,7 +11,7 @@ from rich.console import Console
 
 from cli.errors import domain_errors, fail
 
-_RUNTIMES = ("torch", "onnx")
+_RUNTIMES = ("auto", "torch", "onnx", "bf16")
 _BACKBONES = ("resnet18", "resnet50")
 
 bench_app = typer.Typer(
@@ -115,9 +115,14 @@ def explain(
 def loop_rate(
     iterations: Annotated[int, typer.Option(help="Timed iterations per model.")] = 1000,
     warmup: Annotated[int, typer.Option(help="Untimed iterations first.")] = 10,
-    runtime: Annotated[str, typer.Option(help="torch (eager) or onnx (ONNX Runtime, CPU).")] = (
-        "torch"
-    ),
+    runtime: Annotated[
+        str,
+        typer.Option(
+            help="auto (bf16 where the CPU has AMX/AVX-512-BF16, else onnx; torch on a GPU), "
+            "torch (eager), onnx (ONNX Runtime, CPU, no spinning) or bf16 (TorchScript frozen "
+            "under bfloat16 autocast, CPU)."
+        ),
+    ] = "auto",
     backbone: Annotated[str, typer.Option(help="resnet50 (study) or resnet18.")] = "resnet50",
     backbone_width: Annotated[int, typer.Option(help="ResNet base width (64 = standard).")] = 64,
     image_size: Annotated[int, typer.Option(help="Network input side, px.")] = 224,
@@ -137,7 +142,8 @@ def loop_rate(
         Path | None, typer.Option("--json", help="Also write the figures as JSON here.")
     ] = None,
 ) -> None:
-    """Time the study's online loop for V+S and the RNN: median and p95 rate, and their ratio.
+    """Time the study's online loop for V+S and the RNN: median and p95 rate, and their ratio,
+    beside the bare ResNet forward (the floor) in the same runtime.
 
     Untrained weights (timing does not depend on them).
 
@@ -176,16 +182,19 @@ def loop_rate(
     total = iterations + warmup
     with domain_errors(), Progress(console=console, transient=True) as progress:
         tasks = {
+            "floor": progress.add_task("bare forward", total=total),
             "vs": progress.add_task("V+S loop", total=total),
             "rnn": progress.add_task("RNN loop", total=total),
         }
         report = run_loops(
             settings, progress=lambda m, i: progress.update(tasks[m], completed=i + 1)
         )
-    table = Table(title=f"Online loop rate ({runtime}, {backbone}, {image_size} px, {device})")
+    table = Table(
+        title=f"Online loop rate ({report.runtime}, {backbone}, {image_size} px, {device})"
+    )
     for col in ("model", "median Hz", "p95 Hz", "median ms", "p95 ms"):
         table.add_column(col, justify="right" if col != "model" else "left")
-    for r in (report.vs, report.rnn):
+    for r in (report.floor, report.vs, report.rnn):
         table.add_row(
             r.model,
             f"{r.median_hz:.1f}",
@@ -194,7 +203,12 @@ def loop_rate(
             f"{r.p95_ms:.2f}",
         )
     console.print(table)
+    console.print(f"runtime: {report.runtime} (asked: {runtime})")
     console.print(f"V+S / RNN median rate ratio: {report.ratio:.2f}")
+    console.print(
+        f"V+S median {report.vs.median_hz:.1f} Hz; bare forward {report.floor.median_hz:.1f} Hz;"
+        f" V+S latency / floor: {report.floor_ratio:.2f}"
+    )
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(report.to_dict(), indent=2) + "\n", encoding="utf-8")

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from estimators import looprate
+from estimators import looprate, online
 from estimators.errors import EstimatorError
 
 SMALL = {
@@ -21,7 +23,17 @@ SMALL = {
 
 @pytest.mark.parametrize(
     ("runtime", "mode"),
-    [("torch", "window"), ("onnx", "window"), ("torch", "stream"), ("onnx", "stream")],
+    [
+        ("torch", "window"),
+        ("onnx", "window"),
+        ("torch", "stream"),
+        ("onnx", "stream"),
+        pytest.param(
+            "bf16",
+            "window",
+            marks=pytest.mark.skipif(not online.bf16_supported(), reason="no bf16 on this CPU"),
+        ),
+    ],
 )
 def test_both_loops_report_positive_rates(runtime: str, mode: str) -> None:
     settings = looprate.LoopSettings(
@@ -40,6 +52,9 @@ def test_both_loops_report_positive_rates(runtime: str, mode: str) -> None:
         assert result.runtime == runtime
     assert report.ratio == pytest.approx(report.vs.median_hz / report.rnn.median_hz)
     assert report.to_dict()["ratio_vs_over_rnn"] == pytest.approx(report.ratio)
+    assert report.runtime == runtime and report.floor.iterations == 3
+    assert report.floor_ratio == pytest.approx(report.vs.median_ms / report.floor.median_ms)
+    assert report.to_dict()["ratio_vs_over_floor"] == pytest.approx(report.floor_ratio)
 
 
 def test_onnx_step_matches_torch() -> None:
@@ -56,10 +71,9 @@ def test_onnx_step_matches_torch() -> None:
         rng.normal(size=(layers, 1, hidden)).astype(np.float32),
         rng.normal(size=(layers, 1, hidden)).astype(np.float32),
     )
-    onnx_out = looprate._onnx_infer(step, args, ["image", "state", "h", "c"], ["f", "h2", "c2"])(
-        *args
-    )
-    torch_out = looprate._torch_infer(step, torch.device("cpu"))(*args)
+    names = (["image", "state", "h", "c"], ["f", "h2", "c2"])
+    onnx_out = online.make_infer(step, args, *names, "onnx")(*args)
+    torch_out = online.make_infer(step, args, *names, "torch", torch.device("cpu"))(*args)
     for a, b in zip(onnx_out, torch_out, strict=True):
         np.testing.assert_allclose(a, b, atol=1e-4)
 
@@ -103,3 +117,48 @@ def test_onnx_on_cuda_is_refused() -> None:
     settings = looprate.LoopSettings(runtime="onnx", device="cuda", **SMALL)  # type: ignore[arg-type]
     with pytest.raises(EstimatorError, match="CPU"):
         looprate.run_loops(settings)
+
+
+def test_auto_runtime_follows_the_cpu_flags(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(online, "bf16_supported", lambda: False)
+    assert online.resolve_runtime("auto") == "onnx"
+    with pytest.raises(EstimatorError, match="bf16"):
+        online.resolve_runtime("bf16")
+    monkeypatch.setattr(online, "bf16_supported", lambda: True)
+    assert online.resolve_runtime("auto") == "bf16"
+    assert online.resolve_runtime("auto", device="cuda") == "torch"
+
+
+def test_cpu_flags_read_from_cpuinfo(tmp_path: Path) -> None:
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor : 0\nflags\t\t: fpu sse2 avx512_bf16 amx_tile\n")
+    assert {"avx512_bf16", "amx_tile"} <= online.cpu_flags(info)
+    assert online.cpu_flags(tmp_path / "absent") == frozenset()
+
+
+def test_vs_predictor_equals_the_reference_pre_processing() -> None:
+    """The in-graph colour flip and normalisation give what crop, cvtColor, /255, z-score did."""
+    import torch
+
+    settings = looprate.LoopSettings(**SMALL)  # type: ignore[arg-type]
+    vs, _ = looprate.build_models(settings)
+    rng = np.random.default_rng(5)
+    frame = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    state = rng.normal(size=54).astype(np.float32)
+    stats = (
+        rng.normal(size=54).astype(np.float32),
+        rng.uniform(0.5, 2, 54).astype(np.float32),
+        np.array([1.0, -2.0, 0.5], np.float32),
+        np.array([2.0, 3.0, 0.1], np.float32),
+    )
+    predictor = online.VsPredictor(
+        vs, frame_width=96, frame_height=64, image_size=32, runtime="onnx", stats=stats
+    )
+    got = predictor(frame, state)
+    x = looprate.normalise_rgb(looprate.crop_resize(frame, looprate.crop_box(96, 64), 32))
+    z = ((state - stats[0]) / stats[1])[None]
+    with torch.inference_mode():
+        ref = vs(torch.from_numpy(x), torch.from_numpy(z)).numpy()[0] * stats[3] + stats[2]
+    np.testing.assert_allclose(got, ref, atol=1e-4, rtol=1e-4)
+    with pytest.raises(EstimatorError, match="frame"):
+        predictor(frame[:10], state)
