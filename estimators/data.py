@@ -1,14 +1,17 @@
 """Torch datasets over a curated dataset directory (contract 4).
 
-:class:`FrameDataset` gives one sample per row (camera frame): the ImageNet-normalised image, the
+:class:`FrameDataset` gives one sample per row (camera frame): the decoded uint8 image (normalised
+per batch on the network's device by ``estimators.imageinput.prepare_images``), the
 z-scored state (54 features, contract 2) and the z-scored sensor force, with the row's clip,
 condition and frame index. :class:`SequenceDataset` gives the RNN's samples: for each row, the 60
 steps of the same clip that end at it, each with its space-time image.
 
 Reading: the small columns (clip, condition, frame index, state, force) of a split are read
-once into memory with ``dataset.shards.iter_split_batches``; images are read one Parquet row
-group at a time and decoded per sample, with a small per-process cache, so DataLoader workers
-each open their own files lazily (after a fork or spawn nothing is shared).
+once into memory with ``dataset.shards.iter_split_batches``; images are read one memory-mapped
+Parquet row group at a time (each image a zero-copy view of the group's buffers) and decoded
+per sample, with a small per-process cache, so DataLoader workers each open their own files
+lazily (after a fork or spawn nothing is shared). Loader workers run one intra-op thread
+(:func:`loader_worker_init`).
 :class:`RowGroupSampler` shuffles in a row-group-friendly order so random access rarely
 re-reads a row group, while each batch still mixes many clips (``SHUFFLE_ROW_GROUPS``).
 
@@ -37,14 +40,11 @@ from torch.utils.data import Dataset, Sampler
 from dataset.errors import DatasetError
 from dataset.shards import iter_split_batches, split_shard_paths
 from estimators.errors import DataError
+from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD
 from schemas.dataset import DatasetInfo, load_dataset_info
 from schemas.errors import SchemaError
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
 from schemas.manifest import Split
-
-#: ImageNet channel statistics (RGB, images scaled to [0, 1]), as torchvision's weights expect.
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 #: A feature whose training std is below this is treated as constant (std taken as 1).
 MIN_STD = 1e-8
@@ -283,9 +283,74 @@ def load_info(root: Path) -> DatasetInfo:
         raise DataError(str(exc)) from exc
 
 
+def loader_worker_init(worker_id: int) -> None:
+    """A DataLoader worker's set-up: one intra-op thread for torch and OpenCV. A worker
+    decodes one sample at a time; more threads only contend with the training process and
+    the other workers (two threads per worker beside a training job halve the loader's rate)."""
+    del worker_id
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+class _Binary:
+    """One Arrow binary column chunk as NumPy views: value i is ``data[offsets[i]:offsets[i+1]]``
+    (no copy), ``None`` where the row is null."""
+
+    def __init__(self, arr: pa.Array) -> None:
+        if not (pa.types.is_binary(arr.type) or pa.types.is_large_binary(arr.type)):
+            raise TypeError(f"{arr.type} is not binary")
+        width = np.int64 if pa.types.is_large_binary(arr.type) else np.int32
+        _, off_buf, data_buf = arr.buffers()
+        n = len(arr)
+        self.offsets = np.frombuffer(off_buf, dtype=width)[arr.offset : arr.offset + n + 1]
+        self.data: NDArray[np.uint8] = (
+            np.frombuffer(data_buf, dtype=np.uint8)
+            if data_buf is not None
+            else np.zeros(0, np.uint8)
+        )
+        self.valid: NDArray[np.bool_] | None = (
+            np.asarray(arr.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
+            if arr.null_count
+            else None
+        )
+
+    def get(self, i: int) -> NDArray[np.uint8] | None:
+        if self.valid is not None and not self.valid[i]:
+            return None
+        return self.data[int(self.offsets[i]) : int(self.offsets[i + 1])]
+
+
+class _ImageGroup:
+    """The image column of one row group, memory-mapped: per chunk, the ``bytes`` and ``path``
+    fields as zero-copy views of Arrow's offset and data buffers."""
+
+    def __init__(self, col: pa.ChunkedArray, where: str) -> None:
+        if not pa.types.is_struct(col.type):
+            raise DataError(f"{where}: column 'image' is {col.type}, expected struct<bytes, path>")
+        names = [col.type.field(i).name for i in range(col.type.num_fields)]
+        if "bytes" not in names or "path" not in names:
+            raise DataError(f"{where}: column 'image' is {col.type}, expected struct<bytes, path>")
+        self.chunks: list[tuple[_Binary, pa.Array]] = []
+        for chunk in col.chunks:
+            fields = chunk.flatten()  # child arrays with the struct's offset and nulls applied
+            raw = fields[names.index("bytes")]
+            try:
+                self.chunks.append((_Binary(raw), fields[names.index("path")]))
+            except TypeError as exc:
+                raise DataError(f"{where}: image bytes field is {raw.type}: {exc}") from exc
+        self.starts = np.cumsum([0] + [len(c) for c in col.chunks])
+
+    def get(self, row: int) -> tuple[NDArray[np.uint8] | None, pa.Array, int]:
+        k = int(np.searchsorted(self.starts, row, side="right")) - 1
+        i = row - int(self.starts[k])
+        data, paths = self.chunks[k]
+        return data.get(i), paths, i
+
+
 class _ImageSource:
-    """Reads image bytes by row, a row group at a time, with an LRU of row groups. Files are
-    opened lazily and forgotten when the process changes (DataLoader workers)."""
+    """Reads image bytes by row, a row group at a time, with an LRU of row groups. Shards are
+    memory-mapped and opened lazily, and forgotten when the process changes (DataLoader
+    workers); an image is a view of the mapped row group, not a copy."""
 
     def __init__(self, root: Path, rows: SplitRows, cache_row_groups: int) -> None:
         self.root = root
@@ -293,14 +358,14 @@ class _ImageSource:
         self.cache_size = max(1, cache_row_groups)
         self._pid = -1
         self._files: dict[int, pq.ParquetFile] = {}
-        self._cache: OrderedDict[tuple[int, int], tuple[pa.Array, pa.Array]] = OrderedDict()
+        self._cache: OrderedDict[tuple[int, int], _ImageGroup] = OrderedDict()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_pid"], state["_files"], state["_cache"] = -1, {}, OrderedDict()
         return state
 
-    def _group(self, shard: int, rg: int) -> tuple[pa.Array, pa.Array]:
+    def _group(self, shard: int, rg: int) -> _ImageGroup:
         if self._pid != os.getpid():
             self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
         key = (shard, rg)
@@ -312,40 +377,57 @@ class _ImageSource:
         try:
             pf = self._files.get(shard)
             if pf is None:
-                pf = self._files[shard] = pq.ParquetFile(path)
-            col = pf.read_row_group(rg, columns=["image"]).column("image").combine_chunks()
+                pf = self._files[shard] = pq.ParquetFile(path, memory_map=True)
+            col = pf.read_row_group(rg, columns=["image"]).column("image")
         except (OSError, pa.ArrowException) as exc:
             raise DataError(f"{path} row group {rg}: cannot read images: {exc}") from exc
-        if not pa.types.is_struct(col.type):
-            raise DataError(f"{path}: column 'image' is {col.type}, expected struct<bytes, path>")
-        got = (col.field("bytes"), col.field("path"))
+        got = _ImageGroup(col, f"{path} row group {rg}")
         self._cache[key] = got
         while len(self._cache) > self.cache_size:
             self._cache.popitem(last=False)
         return got
 
-    def image_bytes(self, row: int) -> tuple[bytes, str]:
-        """The encoded image of a split row and a description of where it came from."""
+    def image_buffer(self, row: int) -> tuple[NDArray[np.uint8], str]:
+        """The encoded image of a split row (a read-only view) and where it came from."""
         r = self.rows
         shard, rg, off = int(r.shard[row]), int(r.row_group[row]), int(r.offset[row])
-        data, paths = self._group(shard, rg)
+        raw, paths, i = self._group(shard, rg).get(off)
         where = f"{r.shard_paths[shard]} row group {rg} row {off} ({r.clip[row]})"
-        raw = data[off].as_py()
         if raw is None:
-            rel = paths[off].as_py()
+            rel = paths[i].as_py()
             if not rel:
                 raise DataError(f"{where}: image has neither bytes nor path")
             try:
-                raw = (self.root / rel).read_bytes()
+                raw = np.frombuffer((self.root / rel).read_bytes(), dtype=np.uint8)
             except OSError as exc:
                 raise DataError(f"{where}: image file {rel}: {exc.strerror}") from exc
-        return bytes(raw), where
+        return raw, where
+
+    def image_bytes(self, row: int) -> tuple[bytes, str]:
+        """The encoded image of a split row as ``bytes`` (a copy) and where it came from."""
+        raw, where = self.image_buffer(row)
+        return raw.tobytes(), where
+
+
+def decode_bgr(buf: NDArray[np.uint8], where: str, grey: bool = False) -> NDArray[np.uint8]:
+    """Decode encoded image bytes (a NumPy view) to BGR (H, W, 3) or grey (H, W) uint8."""
+    flag = cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR
+    img = cv2.imdecode(buf, flag) if buf.size else None
+    if img is None:
+        raise DataError(f"{where}: image bytes do not decode ({buf.size} bytes)")
+    return np.asarray(img, dtype=np.uint8)
 
 
 class FrameDataset(Dataset[Sample]):
-    """One sample per row of ``split``: image (3, S, S) ImageNet-normalised (or an empty tensor
-    when ``load_images`` is False, for S), state (54,) z-scored then ablated, force (3,)
-    z-scored.
+    """One sample per row of ``split``: image (S, S, 3) uint8 in OpenCV's BGR order, as
+    decoded (or an empty tensor when ``load_images`` is False, for S), state (54,) z-scored
+    then ablated, force (3,) z-scored.
+
+    The image is normalised per batch where the network runs:
+    ``estimators.imageinput.prepare_images(batch["image"], device)`` gives the ImageNet-
+    normalised RGB (N, 3, S, S) float32 batch (the colour flip folded into that op). So a
+    sample costs one PNG decode over a zero-copy view of the memory-mapped shard, and nothing
+    else on the loader's CPU.
 
     ``image_size``: the network's input side; images of another size are resized (area
     interpolation when shrinking); None keeps the curated size. ``normalisation``: None takes
@@ -384,20 +466,24 @@ class FrameDataset(Dataset[Sample]):
         """One row's image as stored (PNG bytes)."""
         return self._images.image_bytes(row)[0]
 
+    def bgr(self, row: int) -> NDArray[np.uint8]:
+        """One row's frame at the network's size, (S, S, 3) uint8 BGR (the sample's image)."""
+        raw, where = self._images.image_buffer(row)
+        return _resize(decode_bgr(raw, where), self.image_size)
+
     def image(self, row: int) -> NDArray[np.float32]:
-        """The network input of one row, (3, S, S) float32."""
-        raw, where = self._images.image_bytes(row)
-        return normalise_image(_resize(decode_png(raw, where), self.image_size))
+        """The network input of one row, (3, S, S) float32 ImageNet-normalised RGB."""
+        return normalise_image(np.ascontiguousarray(self.bgr(row)[..., ::-1]))
 
     def grey(self, row: int, size: int | None) -> NDArray[np.uint8]:
         """One row's frame in grey (S, S) uint8, for space-time images."""
-        raw, where = self._images.image_bytes(row)
-        return _resize(decode_png(raw, where, grey=True), size)
+        raw, where = self._images.image_buffer(row)
+        return _resize(decode_bgr(raw, where, grey=True), size)
 
     def __getitem__(self, row: int) -> Sample:
         if not 0 <= row < len(self):
             raise IndexError(row)
-        image = torch.from_numpy(self.image(row)) if self.load_images else torch.empty(0)
+        image = torch.from_numpy(self.bgr(row)) if self.load_images else torch.empty(0)
         return {
             "image": image,
             "state": torch.from_numpy(self.state_z[row]),

@@ -88,7 +88,7 @@ def overlay(rgb: npt.NDArray[np.uint8], heatmap: F32, alpha: float = 0.5) -> npt
 
 def denormalise(image_chw: F32) -> npt.NDArray[np.uint8]:
     """An ImageNet-normalised (3, H, W) tensor back to RGB uint8 (H, W, 3)."""
-    from estimators.data import IMAGENET_MEAN, IMAGENET_STD
+    from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD
 
     rgb = image_chw.transpose(1, 2, 0) * IMAGENET_STD + IMAGENET_MEAN
     return np.asarray(np.clip(rgb * 255.0, 0, 255).round(), dtype=np.uint8)
@@ -145,6 +145,7 @@ def explain_run(
     ``{clip}_{frame:06d}.png`` (the image, then the three overlays side by side).
     """
     from estimators.data import FrameDataset
+    from estimators.imageinput import prepare_images
     from estimators.models import ModelKind
     from estimators.runs import load_run
 
@@ -165,10 +166,10 @@ def explain_run(
     results: list[ExplainedFrame] = []
     for row in rows:
         sample = ds[row]
-        image = sample["image"].unsqueeze(0).to(run.device)
+        image = prepare_images(sample["image"].unsqueeze(0), run.device)
         state = sample["state"].unsqueeze(0).to(run.device)
         maps = grad_cam(run.model, image, state, layer)
-        rgb = denormalise(sample["image"].numpy())
+        rgb = np.ascontiguousarray(sample["image"].numpy()[..., ::-1])  # BGR → RGB
         stem = f"{sample['clip']}_{int(sample['frame_index']):06d}"
         files: list[Path] = []
         panels = [rgb]

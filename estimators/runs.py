@@ -33,8 +33,16 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from torch import nn
 from torch.utils.data import DataLoader
 
-from estimators.data import ClipSampler, FrameDataset, Normalisation, SequenceDataset, load_info
+from estimators.data import (
+    ClipSampler,
+    FrameDataset,
+    Normalisation,
+    SequenceDataset,
+    load_info,
+    loader_worker_init,
+)
 from estimators.errors import CheckpointError, RunDirError
+from estimators.imageinput import prepare_images
 from estimators.models import ModelConfig, ModelKind, build_model
 from schemas.features import Ablation
 from schemas.manifest import Split
@@ -363,6 +371,7 @@ def predict(
         shuffle=False,
         sampler=sampler,
         num_workers=workers,
+        worker_init_fn=loader_worker_init,
         pin_memory=run.device.type == "cuda",
     )
     out = np.zeros((len(ds), 3), np.float32)
@@ -370,7 +379,7 @@ def predict(
     run.model.eval()
     with torch.inference_mode():
         for batch in loader:
-            image = batch["image"].to(run.device, non_blocking=True)
+            image = prepare_images(batch["image"], run.device)
             state = batch["state"].to(run.device, non_blocking=True)
             with torch.autocast(run.device.type, enabled=use_amp):
                 z = run.model(image, state)

@@ -53,8 +53,10 @@ from estimators.data import (
     RowGroupSampler,
     SequenceDataset,
     load_info,
+    loader_worker_init,
 )
 from estimators.errors import ModelConfigError, RunDirError
+from estimators.imageinput import prepare_images
 from estimators.models import ModelKind, backbone_of, build_model
 from estimators.runs import (
     RUN_FORMAT,
@@ -147,6 +149,7 @@ def _loader(
         batch_size=config.batch_size,
         sampler=sampler,
         num_workers=config.workers,
+        worker_init_fn=loader_worker_init,
         pin_memory=dev.type == "cuda",
         drop_last=train and len(ds) > config.batch_size,
         persistent_workers=config.workers > 0,  # keeps each worker's files and clip cache
@@ -183,7 +186,7 @@ def evaluate(
     std = torch.as_tensor(norm.force_std, device=dev)
     with torch.inference_mode():
         for batch in batches:
-            image = batch["image"].to(dev, non_blocking=True)
+            image = prepare_images(batch["image"], dev)
             state = batch["state"].to(dev, non_blocking=True)
             target = batch["force"].to(dev, non_blocking=True)
             with torch.autocast(dev.type, dtype=_autocast_dtype(dev), enabled=amp):
@@ -271,7 +274,7 @@ def train(
             t0 = time.perf_counter()
             run_loss, seen = 0.0, 0
             for batch in train_loader:
-                image = batch["image"].to(dev, non_blocking=True)
+                image = prepare_images(batch["image"], dev)
                 state = batch["state"].to(dev, non_blocking=True)
                 target = batch["force"].to(dev, non_blocking=True)
                 with torch.autocast(dev.type, dtype=_autocast_dtype(dev), enabled=amp):

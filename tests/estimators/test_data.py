@@ -15,15 +15,16 @@ import torch
 from torch.utils.data import DataLoader
 
 from estimators.data import (
-    IMAGENET_MEAN,
-    IMAGENET_STD,
     ClipSampler,
     FrameDataset,
     Normalisation,
     RowGroupSampler,
     SequenceDataset,
+    _ImageGroup,
+    loader_worker_init,
 )
 from estimators.errors import DataError
+from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD, prepare_images
 from schemas.features import ABLATION_INDICES, N_STATE, STATE_FEATURES, Ablation
 
 
@@ -56,7 +57,10 @@ def test_samples_equal_a_direct_normalisation(tiny_dataset: Path) -> None:
     assert len(ds) == len(want["state"])
     for row in (0, 17, len(ds) - 1):
         s = ds[row]
-        np.testing.assert_allclose(s["image"].numpy(), want["image"][row], atol=1e-5)
+        assert s["image"].dtype == torch.uint8 and s["image"].shape[-1] == 3
+        net_input = prepare_images(s["image"][None], torch.device("cpu"))[0]
+        np.testing.assert_allclose(net_input.numpy(), want["image"][row], atol=1e-5)
+        np.testing.assert_allclose(ds.image(row), want["image"][row], atol=1e-5)
         np.testing.assert_allclose(s["state"].numpy(), want["state"][row], atol=1e-4)
         np.testing.assert_allclose(s["force"].numpy(), want["force"][row], atol=1e-5)
         assert s["clip"] == want["clip"][row]
@@ -91,10 +95,14 @@ def test_workers_yield_the_same_batches_as_the_main_process(tiny_dataset: Path) 
     ds[0]  # opens files in the parent: workers must not reuse them
     sampler = RowGroupSampler(ds.rows, shuffle=True, seed=3)
     main = list(DataLoader(ds, batch_size=16, sampler=sampler))
-    pool = list(DataLoader(ds, batch_size=16, sampler=sampler, num_workers=2))
+    pool = list(
+        DataLoader(
+            ds, batch_size=16, sampler=sampler, num_workers=2, worker_init_fn=loader_worker_init
+        )
+    )
     assert len(main) == len(pool) == 12
     for a, b in zip(main, pool, strict=True):
-        assert a["image"].shape == (16, 3, 16, 16)
+        assert a["image"].shape == (16, 16, 16, 3)
         assert torch.equal(a["image"], b["image"])
         assert torch.equal(a["row"], b["row"])
 
@@ -171,6 +179,33 @@ def test_bad_image_bytes_name_the_shard_and_row(tiny_dataset: Path, tmp_path: Pa
     ds[2]
     with pytest.raises(DataError, match=r"shard-00000\.parquet row group 0 row 3 \(C_M1_T1_01\)"):
         ds[3]
+
+
+def test_images_come_from_several_chunks_and_paths(tiny_dataset: Path, tmp_path: Path) -> None:
+    """A row group read back in several chunks, or with an image stored as a path, still gives
+    each row its own image."""
+    root = tmp_path / "ds"
+    shutil.copytree(tiny_dataset, root)
+    path = root / "data/val/shard-00000.parquet"
+    t = pq.read_table(path)
+    want = [cell["bytes"] for cell in t.column("image").to_pylist()]
+    cells = t.column("image").to_pylist()
+    (root / "frame5.png").write_bytes(want[5])
+    cells[5] = {"bytes": None, "path": "frame5.png"}
+    t = t.set_column(
+        t.schema.get_field_index("image"), "image", pa.array(cells, t.schema.field("image").type)
+    )
+    pq.write_table(t, path, row_group_size=24, write_batch_size=7)
+    ds = FrameDataset(root, "val", image_size=None)
+    for row in range(len(want)):
+        assert ds.encoded_image(row) == want[row]
+    # Sliced chunks (non-zero Arrow offsets) map each row to its own bytes.
+    col = pq.read_table(tiny_dataset / "data/val/shard-00000.parquet").column("image")
+    flat = col.combine_chunks()
+    group = _ImageGroup(pa.chunked_array([flat[:5], flat[5:9], flat[9:]]), "test")
+    for row in range(len(want)):
+        raw, _, _ = group.get(row)
+        assert raw is not None and raw.tobytes() == want[row]
 
 
 def test_missing_shard_is_a_data_error(tiny_dataset: Path, tmp_path: Path) -> None:
