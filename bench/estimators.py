@@ -36,7 +36,7 @@ from torch.utils.data import DataLoader, Subset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from estimators.data import FrameDataset, decode_png, loader_worker_init
+from estimators.data import FrameDataset, collate_samples, decode_png, loader_worker_init
 from estimators.imageinput import prepare_images
 from estimators.models import ModelConfig, ModelKind, build_model
 from estimators.train import DEFAULTS, loss_fn
@@ -94,6 +94,7 @@ def bench_loader(root: Path, n: int, batch: int, workers: list[int]) -> None:
                 batch_size=batch,
                 num_workers=w,
                 worker_init_fn=loader_worker_init,
+                collate_fn=collate_samples,
             )
             t0 = time.perf_counter()
             seen = 0

@@ -292,6 +292,23 @@ def loader_worker_init(worker_id: int) -> None:
     cv2.setNumThreads(1)
 
 
+def collate_samples(samples: Sequence[Sample]) -> Sample:
+    """A batch of samples, as ``torch``'s default collate makes it (tensors stacked, ints as an
+    int64 tensor, strings as lists), but stacked by NumPy in the calling thread: ``torch.stack``
+    fans out to the intra-op pool, whose threads spin and stall on a loaded machine (tens of ms
+    for one batch of images) while a copy needs no parallelism."""
+    out: Sample = {}
+    for key, first in samples[0].items():
+        values = [s[key] for s in samples]
+        if isinstance(first, torch.Tensor):
+            out[key] = torch.from_numpy(np.stack([v.numpy() for v in values]))
+        elif isinstance(first, int):
+            out[key] = torch.tensor(values, dtype=torch.int64)
+        else:
+            out[key] = values
+    return out
+
+
 class _Binary:
     """One Arrow binary column chunk as NumPy views: value i is ``data[offsets[i]:offsets[i+1]]``
     (no copy), ``None`` where the row is null."""

@@ -12,6 +12,7 @@ Runtime, TorchScript) carries it too.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 from torch import Tensor, nn
@@ -47,11 +48,27 @@ class ImageInput(nn.Module):
 
 
 _INPUTS: dict[torch.device, ImageInput] = {}
+_MEAN_255 = tuple(float(v) for v in IMAGENET_MEAN * 255.0)
+_INV_STD = (1.0 / IMAGENET_STD).astype(np.float32)[None, :, None, None]
+
+
+def _prepare_on_cpu(images: Tensor) -> Tensor:
+    # OpenCV's blob builder: swap, cast, subtract 255·mean, scale by 1/255 and go NCHW in one
+    # single-threaded pass; then 1/std in place. Several times faster on a CPU than the torch
+    # ops, whose intra-op pool stalls on a loaded machine.
+    blob = cv2.dnn.blobFromImages(
+        list(images.numpy()), scalefactor=1.0 / 255.0, mean=_MEAN_255, swapRB=True
+    )
+    out = np.asarray(blob, dtype=np.float32)
+    out *= _INV_STD
+    return torch.from_numpy(out)
 
 
 def prepare_images(images: Tensor, device: torch.device) -> Tensor:
     """A loader batch's ``image`` on ``device``, ready for the network: uint8 BGR batches are
     moved as uint8 (a quarter of the bytes) and normalised there; float batches only move."""
+    if images.dtype == torch.uint8 and images.ndim == 4 and device.type == "cpu":
+        return _prepare_on_cpu(images)
     images = images.to(device, non_blocking=True)
     if images.dtype != torch.uint8:
         return images

@@ -38,6 +38,7 @@ from estimators.data import (
     FrameDataset,
     Normalisation,
     SequenceDataset,
+    collate_samples,
     load_info,
     loader_worker_init,
 )
@@ -372,6 +373,7 @@ def predict(
         sampler=sampler,
         num_workers=workers,
         worker_init_fn=loader_worker_init,
+        collate_fn=collate_samples,
         pin_memory=run.device.type == "cuda",
     )
     out = np.zeros((len(ds), 3), np.float32)

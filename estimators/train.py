@@ -52,6 +52,7 @@ from estimators.data import (
     Normalisation,
     RowGroupSampler,
     SequenceDataset,
+    collate_samples,
     load_info,
     loader_worker_init,
 )
@@ -150,6 +151,7 @@ def _loader(
         sampler=sampler,
         num_workers=config.workers,
         worker_init_fn=loader_worker_init,
+        collate_fn=collate_samples,
         pin_memory=dev.type == "cuda",
         drop_last=train and len(ds) > config.batch_size,
         persistent_workers=config.workers > 0,  # keeps each worker's files and clip cache

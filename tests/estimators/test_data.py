@@ -216,3 +216,18 @@ def test_missing_shard_is_a_data_error(tiny_dataset: Path, tmp_path: Path) -> No
         FrameDataset(root, "train")
     with pytest.raises(DataError, match="test_unseen has no shards"):
         FrameDataset(root, "test_unseen")
+
+
+def test_batch_normalisation_on_cpu_equals_the_graph_op() -> None:
+    """The CPU path (OpenCV's blob builder) and the in-graph module give the same batch."""
+    from estimators.imageinput import ImageInput
+
+    rng = np.random.default_rng(2)
+    bgr = torch.from_numpy(rng.integers(0, 256, (3, 8, 8, 3), dtype=np.uint8))
+    got = prepare_images(bgr, torch.device("cpu"))
+    want = ImageInput()(bgr)
+    assert got.shape == (3, 3, 8, 8) and got.dtype == torch.float32
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
+    rgb = bgr.numpy()[..., ::-1].astype(np.float64) / 255.0
+    direct = ((rgb - IMAGENET_MEAN) / IMAGENET_STD).transpose(0, 3, 1, 2)
+    np.testing.assert_allclose(got.numpy(), direct, atol=1e-5)
