@@ -10,8 +10,9 @@ clips over a process pool.
 from __future__ import annotations
 
 import json
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,7 +87,55 @@ def _vec(a: np.ndarray) -> list[list[float]]:
     return rows
 
 
+# The per-message encoders below write the bytes ``_dumps`` would (compact JSON, keys in the
+# same order; Python's json module writes a float as ``float.__repr__`` and an int as
+# ``int.__repr__``) from string templates, about 4x faster than building a dict per message and
+# walking it. A stream with a non-finite value (JSON's NaN/Infinity spelling) or a value of
+# another type falls back to ``_dumps``; tests compare the two byte for byte.
+
+
+def _fast_ok(*arrays: np.ndarray) -> bool:
+    """Whether every array is finite float or int data (the templates' domain)."""
+    for a in arrays:
+        if a.dtype.kind == "f":
+            if not bool(np.isfinite(a).all()):
+                return False
+        elif a.dtype.kind not in "iu":
+            return False
+    return True
+
+
+def _list(values: list[float]) -> str:
+    return "[" + ",".join(map(repr, values)) + "]"
+
+
 def _force_messages(clip: SimulatedClip) -> Iterator[bytes]:
+    f = clip.force
+    cols = (f.device_time_s, f.ft_sequence, f.force_n, f.torque_nm, f.status)
+    if (
+        not _fast_ok(*cols)
+        or f.ft_sequence.dtype.kind not in "iu"
+        or f.status.dtype.kind not in "iu"
+    ):
+        yield from _force_messages_dicts(clip)
+        return
+    for t_dev, seq, force, torque, status, k in zip(
+        f.device_time_s.tolist(),
+        f.ft_sequence.tolist(),
+        _vec(f.force_n),
+        _vec(f.torque_nm),
+        f.status.tolist(),
+        range(1, len(f.t_s) + 1),
+        strict=True,
+    ):
+        yield (
+            f'{{"frame_id":"sensor","device_time_s":{t_dev!r},"force_n":{_list(force)},'
+            f'"torque_nm":{_list(torque)},"rdt_sequence":{k},"ft_sequence":{seq},'
+            f'"status":{status}}}'
+        ).encode()
+
+
+def _force_messages_dicts(clip: SimulatedClip) -> Iterator[bytes]:
     f = clip.force
     for t_dev, seq, force, torque, status, k in zip(
         f.device_time_s.tolist(),
@@ -112,10 +161,17 @@ def _force_messages(clip: SimulatedClip) -> Iterator[bytes]:
 
 def _contact_messages(clip: SimulatedClip) -> Iterator[bytes]:
     c = clip.contact
+    fast = _fast_ok(c.force_n, c.torque_nm)
     for force, torque in zip(_vec(c.force_n), _vec(c.torque_nm), strict=True):
-        yield _dumps(
-            {"frame_id": "sensor", "device_time_s": None, "force_n": force, "torque_nm": torque}
-        )
+        if fast:
+            yield (
+                f'{{"frame_id":"sensor","device_time_s":null,"force_n":{_list(force)},'
+                f'"torque_nm":{_list(torque)}}}'
+            ).encode()
+        else:
+            yield _dumps(
+                {"frame_id": "sensor", "device_time_s": None, "force_n": force, "torque_nm": torque}
+            )
 
 
 def _joint_messages(
@@ -124,7 +180,15 @@ def _joint_messages(
     if pos.ndim == 1:
         pos, vel, eff = pos[:, None], vel[:, None], eff[:, None]
     name_list = list(names)
+    fast = _fast_ok(t_dev, pos, vel, eff)
+    name_json = json.dumps(name_list, separators=(",", ":"))
     for t, p, v, e in zip(t_dev.tolist(), _vec(pos), _vec(vel), _vec(eff), strict=True):
+        if fast:
+            yield (
+                f'{{"device_time_s":{t!r},"name":{name_json},"position":{_list(p)},'
+                f'"velocity":{_list(v)},"effort":{_list(e)},"valid":true}}'
+            ).encode()
+            continue
         yield _dumps(
             {
                 "device_time_s": t,
@@ -143,9 +207,17 @@ def _psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
     arm, jaw = topics.PSM_JOINT_NAMES, topics.JAW_JOINT_NAMES
 
     def pose() -> Iterator[bytes]:
+        fast = _fast_ok(t, p.tip_position_m, p.tip_orientation_xyzw)
         for td, pos, quat in zip(
             t.tolist(), _vec(p.tip_position_m), _vec(p.tip_orientation_xyzw), strict=True
         ):
+            if fast:
+                yield (
+                    f'{{"device_time_s":{td!r},"position_m":{_list(pos)},'
+                    f'"orientation_xyzw":{_list(quat)},"reference_frame":"PSM2_base",'
+                    f'"moving_frame":"PSM2","valid":true}}'
+                ).encode()
+                continue
             yield _dumps(
                 {
                     "device_time_s": td,
@@ -158,22 +230,42 @@ def _psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
             )
 
     def twist() -> Iterator[bytes]:
+        fast = _fast_ok(t, p.twist_linear_mps, p.twist_angular_radps)
         for td, lin, ang in zip(
             t.tolist(), _vec(p.twist_linear_mps), _vec(p.twist_angular_radps), strict=True
         ):
+            if fast:
+                yield (
+                    f'{{"device_time_s":{td!r},"linear_mps":{_list(lin)},'
+                    f'"angular_radps":{_list(ang)},"valid":true}}'
+                ).encode()
+                continue
             yield _dumps(
                 {"device_time_s": td, "linear_mps": lin, "angular_radps": ang, "valid": True}
             )
 
     def wrench() -> Iterator[bytes]:
+        fast = _fast_ok(t, p.wrench_estimate)
         for td, w in zip(t.tolist(), _vec(p.wrench_estimate), strict=True):
+            if fast:
+                yield (
+                    f'{{"frame_id":"body","device_time_s":{td!r},"force_n":{_list(w[:3])},'
+                    f'"torque_nm":{_list(w[3:])}}}'
+                ).encode()
+                continue
             yield _dumps(
                 {"frame_id": "body", "device_time_s": td, "force_n": w[:3], "torque_nm": w[3:]}
             )
 
     def jacobian() -> Iterator[bytes]:
         flat = p.jacobian.reshape(len(t), 36)
+        fast = _fast_ok(t, flat)
         for td, j in zip(t.tolist(), _vec(flat), strict=True):
+            if fast:
+                yield (
+                    f'{{"device_time_s":{td!r},"rows":6,"cols":6,"data":{_list(j)},"valid":true}}'
+                ).encode()
+                continue
             yield _dumps({"device_time_s": td, "rows": 6, "cols": 6, "data": j, "valid": True})
 
     return {
@@ -194,6 +286,58 @@ def _psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
         topics.PSM_MEASURED_CF: wrench(),
         topics.PSM_JACOBIAN: jacobian(),
     }
+
+
+class _FrameMaker:
+    """The clip's camera frames, rendered and encoded in order on a second thread, up to
+    ``ahead`` frames before the writer asks for them: OpenCV's drawing and PNG encoder release
+    the GIL, so they run beside the message serialisation and writing of the main thread.
+    Yields (encoded bytes, render s, encode s) per frame; the bytes are those of rendering and
+    encoding in the main thread."""
+
+    def __init__(
+        self, clip: SimulatedClip, encoding: str, now: Callable[[], float], ahead: int = 4
+    ) -> None:
+        self.clip = clip
+        self.encoding = encoding
+        self.now = now
+        self.ahead = max(1, ahead)
+        self.count = len(clip.camera.host_receive_ns)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-frames")
+        self._pending: deque[Future[tuple[bytes, float, float]]] = deque()
+        self._next = 0
+
+    def _make(self, i: int) -> tuple[bytes, float, float]:
+        r0 = self.now()
+        image = self.clip.render(i)
+        r1 = self.now()
+        data = encode_image(image, self.encoding)
+        return data, r1 - r0, self.now() - r1
+
+    def _fill(self) -> None:
+        while self._next < self.count and len(self._pending) < self.ahead:
+            self._pending.append(self._pool.submit(self._make, self._next))
+            self._next += 1
+
+    def __enter__(self) -> _FrameMaker:
+        self._fill()
+        return self
+
+    def __iter__(self) -> _FrameMaker:
+        return self
+
+    def __next__(self) -> tuple[bytes, float, float]:
+        if not self._pending:
+            raise StopIteration
+        got = self._pending.popleft().result()
+        self._fill()
+        return got
+
+    def __exit__(self, *exc: object) -> None:
+        for f in self._pending:
+            f.cancel()
+        self._pending.clear()
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def simulated_latencies(clip: SimulatedClip) -> dict[str, float]:
@@ -245,7 +389,7 @@ def write_simulated_session(
     render_s = encode_s = 0.0
     frames = 0
     seq = {n: 0 for n in names}
-    with SessionWriter(path, info) as writer:
+    with SessionWriter(path, info) as writer, _FrameMaker(clip, encoding, now) as frame_stream:
         writer.add_simulation_truth(clip.truth)
         writer.add_attachment(
             "simulation.json",
@@ -258,13 +402,9 @@ def write_simulated_session(
             i = seq[topic]
             seq[topic] = i + 1
             if topic == topics.CAMERA_IMAGE:
-                r0 = now()
-                image = clip.render(i)
-                r1 = now()
-                data = encode_image(image, encoding)
-                r2 = now()
-                render_s += r1 - r0
-                encode_s += r2 - r1
+                data, r_s, e_s = next(frame_stream)
+                render_s += r_s
+                encode_s += e_s
                 frame_index = int(cam.frame_index[i])
                 writer.write_image(topic, data, encoding, log_ns, sequence=frame_index)
                 frame_info = {

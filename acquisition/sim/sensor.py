@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.ndimage import uniform_filter1d
 
 F64 = npt.NDArray[np.float64]
 
@@ -49,6 +48,8 @@ def measure(
     true_torque_nm: F64,
 ) -> SensorReading:
     """Add noise and a wandering bias to true wrenches sampled at ``t_s`` (n,)."""
+    from scipy.ndimage import uniform_filter1d  # imported here: start-up of every other command
+
     n = t_s.shape[0]
     dt = np.diff(t_s, prepend=t_s[:1])
     walk = rng.normal(0.0, 1.0, size=(n, 6)) * np.sqrt(np.maximum(dt, 0.0) / 120.0)[:, None]

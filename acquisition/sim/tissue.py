@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import lfilter
 
 from schemas.conditions import Material
 
@@ -109,6 +108,20 @@ class ContactState:
         return np.column_stack([self.tangential_force_n, -self.normal_force_n])
 
 
+def first_order_filter(x: F64, gain: float, decay: float) -> F64:
+    """y[i] = gain·x[i] + decay·y[i-1], y[-1] = 0: what ``scipy.signal.lfilter([gain],
+    [1, -decay], x)`` computes, with the same floating-point operations (so the same bits),
+    without importing ``scipy.signal`` (seconds of start-up). A plain loop: tens of ms for a
+    minute at 1 kHz."""
+    out: list[float] = []
+    append = out.append
+    y = 0.0
+    for v in (gain * np.asarray(x, np.float64)).tolist():
+        y = v + decay * y
+        append(y)
+    return np.asarray(out, np.float64)
+
+
 def normal_force(params: TissueParameters, indentation_m: F64, rate_hz: float) -> F64:
     """Hunt-Crossley force with the Maxwell relaxation branch, (n,) N, on a uniform grid."""
     delta = np.maximum(np.asarray(indentation_m, dtype=np.float64), 0.0)
@@ -118,7 +131,7 @@ def normal_force(params: TissueParameters, indentation_m: F64, rate_hz: float) -
     km = params.maxwell_stiffness
     # F_m[i] = decay·F_m[i-1] + k_m·(u[i] − u[i-1]), relaxed before the first sample.
     steps = np.diff(u, prepend=u[:1])
-    maxwell = np.asarray(lfilter([km], [1.0, -decay], steps), dtype=np.float64)
+    maxwell = first_order_filter(steps, km, decay)
     force = params.stiffness * u * (1.0 + params.damping_per_mps * rate) + maxwell
     return np.where(delta > 0.0, np.maximum(force, 0.0), 0.0)
 

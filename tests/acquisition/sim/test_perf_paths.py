@@ -1,0 +1,66 @@
+"""The simulator's fast paths give the bytes and values of the plain ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from acquisition import simulate as sim_write
+from acquisition.sim import simulate_clip
+from acquisition.sim.clip import SimulatedClip
+from acquisition.sim.tissue import first_order_filter
+from schemas.conditions import ClipName
+
+
+def test_first_order_filter_equals_lfilter_bit_for_bit() -> None:
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(4)
+    x = np.diff(np.maximum(np.cumsum(rng.normal(size=5000)) * 1e-4, 0.0) ** 1.5, prepend=0.0)
+    got = first_order_filter(x, 321.5, 0.9987)
+    assert np.array_equal(got, lfilter([321.5], [1.0, -0.9987], x))
+
+
+@pytest.fixture(scope="module")
+def clip() -> SimulatedClip:
+    return simulate_clip(
+        ClipName.parse("C_M1_T1_01"), seed=2, clip_seconds=1.0, image_size=(64, 36)
+    )
+
+
+def _all_messages(clip: SimulatedClip) -> dict[str, list[bytes]]:
+    streams = {"force": list(sim_write._force_messages(clip))}
+    streams["contact"] = list(sim_write._contact_messages(clip))
+    for topic, gen in sim_write._psm_messages(clip).items():
+        streams[topic] = list(gen)
+    return streams
+
+
+def test_message_templates_write_the_bytes_of_json_dumps(
+    clip: SimulatedClip, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fast = _all_messages(clip)
+    monkeypatch.setattr(sim_write, "_fast_ok", lambda *a: False)
+    plain = _all_messages(clip)
+    assert fast.keys() == plain.keys()
+    for topic in fast:
+        assert len(fast[topic]) > 0
+        assert fast[topic] == plain[topic], topic
+
+
+def test_non_finite_values_fall_back_to_json_spelling() -> None:
+    assert not sim_write._fast_ok(np.array([1.0, np.nan]))
+    assert not sim_write._fast_ok(np.array([True]))
+    assert sim_write._fast_ok(np.array([1.0, -0.0]), np.array([3], np.uint32))
+
+
+def test_frames_made_on_the_second_thread_equal_the_plain_render(
+    clip: SimulatedClip,
+) -> None:
+    from acquisition.encoding import encode_image
+
+    with sim_write._FrameMaker(clip, "png", lambda: 0.0, ahead=2) as frames:
+        made = [data for data, _, _ in frames]
+    assert len(made) == len(clip.camera.host_receive_ns)
+    for i in (0, len(made) - 1):
+        assert made[i] == encode_image(clip.render(i), "png")
