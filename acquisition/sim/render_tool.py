@@ -278,9 +278,9 @@ def _draw_cylinder(
     tm = 0.5 * (edges[:-1] + edges[1:])
     normals = np.sin(tm)[:, None] * side + np.cos(tm)[:, None] * toward
     colours = _lit(colour, normals, mid, eye, specular, 24.0, ambient, axis)
-    for k in range(strips):
-        c = colours[k]
-        cv2.fillConvexPoly(img, _fixed(px[k]), (c[0], c[1], c[2]), cv2.LINE_8, _SHIFT)
+    fixed = _fixed(px).reshape(strips, 4, 1, 2)  # one rounding for all strips, same values
+    for k, c in enumerate(colours.tolist()):
+        cv2.fillConvexPoly(img, fixed[k], c, cv2.LINE_8, _SHIFT)
     rims = view.project(
         np.stack(
             [a - radius_m * side, b - radius_m * side, a + radius_m * side, b + radius_m * side]
@@ -330,7 +330,9 @@ def draw_tool(
         pose.jaw_normals,
         -pose.jaw_normals,
     )
-    jaw_colours = _lit(_JAW_BGR, facing, pose.pivot, eye, 0.45, 6.0, ambient=0.4)
+    jaw_colours = _lit(_JAW_BGR, facing, pose.pivot, eye, 0.45, 6.0, ambient=0.4).tolist()
+    jaw_fixed = _fixed(jaw_px).reshape(-1, 8, 1, 2)
+    jaw_near = (cam_z.min(axis=1) < NEAR_M).tolist()
     n = shape.segments
     for _, i in parts:
         if i == -2:
@@ -348,11 +350,10 @@ def draw_tool(
                 img, view, pose.pivot, pose.wrist, shape.clevis_radius_m, _STEEL_BGR, 0.5, 6, 0.35
             )
         else:
-            if float(cam_z[i].min()) < NEAR_M or (buried is not None and buried[i]):
+            if jaw_near[i] or (buried is not None and buried[i]):
                 continue
-            hull = cv2.convexHull(_fixed(jaw_px[i]))
-            c = jaw_colours[i]
-            cv2.fillConvexPoly(img, hull, (c[0], c[1], c[2]), cv2.LINE_AA, _SHIFT)
+            hull = cv2.convexHull(jaw_fixed[i])
+            cv2.fillConvexPoly(img, hull, jaw_colours[i], cv2.LINE_AA, _SHIFT)
             if under is not None and i % n == n - 1:
                 _cut_window(img, under, view, pose.windows[i // n])
 
@@ -420,16 +421,12 @@ def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
     penumbra = LAMP_SIZE_M * heights / (lamp_z - heights)
     half_w = shape.shaft_radius_m + 0.5 * penumbra
     darkness = shape.shaft_radius_m / half_w
+    # (pieces, 4, 3) all shaft pieces at once: the same element-wise operations per corner.
+    w0, w1 = perp * half_w[:-1, None], perp * half_w[1:, None]
+    quads = np.stack([cast[:-1] - w0, cast[1:] - w1, cast[1:] + w1, cast[:-1] + w0], axis=1)
+    dark = darkness.tolist()
     for k in range(len(stations) - 1):
-        quad = np.stack(
-            [
-                cast[k] - perp * half_w[k],
-                cast[k + 1] - perp * half_w[k + 1],
-                cast[k + 1] + perp * half_w[k + 1],
-                cast[k] + perp * half_w[k],
-            ]
-        )
-        polys.append((quad, round(255 * 0.5 * (darkness[k] + darkness[k + 1]))))
+        polys.append((quads[k], round(255 * 0.5 * (dark[k] + dark[k + 1]))))
     wrist_dir = _unit(pose.wrist - pose.pivot)
     wrist_perp = _unit(_cross(wrist_dir, LAMP_POSITION_M - pose.pivot))
     r = shape.clevis_radius_m
@@ -447,15 +444,19 @@ def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
     points = np.concatenate([poly for poly, _ in polys], axis=0)
     depth = view.to_camera(points)[:, 2]
     pixels = (view.project(points) + 0.5) / scale - 0.5
-    start = 0
-    for poly, value in polys:
-        end = start + poly.shape[0]
-        px = pixels[start:end]
-        visible = float(depth[start:end].min()) >= NEAR_M and float(np.abs(px).max()) < 1e5
-        start = end
-        if not visible:
+    sizes = [poly.shape[0] for poly, _ in polys]
+    bounds = np.cumsum([0, *sizes])
+    starts = bounds[:-1]
+    visible = (np.minimum.reduceat(depth, starts) >= NEAR_M) & (
+        np.maximum.reduceat(np.abs(pixels).max(axis=1), starts) < 1e5
+    )
+    fixed = _fixed(pixels)
+    for (_, value), start, end, seen in zip(
+        polys, starts.tolist(), bounds[1:].tolist(), visible.tolist(), strict=True
+    ):
+        if not seen:
             continue
-        hull = cv2.convexHull(_fixed(px))
+        hull = cv2.convexHull(fixed[start:end])
         cv2.fillConvexPoly(mask, hull, value, cv2.LINE_AA, _SHIFT)
         drawn = True
     if not drawn:
