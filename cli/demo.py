@@ -733,12 +733,13 @@ def render_report(result: DemoResult) -> str:
             f"V+S / RNN: **{ratio:.2f}×** (from `{LOOPRATE_FILE}`).",
         ]
         settings = result.looprate.get("settings") if result.looprate is not None else None
+        ran = result.looprate.get("runtime") if result.looprate is not None else None
         if isinstance(settings, dict):
             lines += [
                 "",
                 "The study's online loop (camera frame to estimate), untrained weights: "
                 f"{settings.get('backbone')} at {settings.get('image_size')} px, "
-                f"{settings.get('runtime')} on {settings.get('device')}, "
+                f"{ran or settings.get('runtime')} on {settings.get('device')}, "
                 f"{settings.get('iterations')} iterations.",
             ]
     else:
