@@ -10,7 +10,7 @@ Reading: the small columns (clip, condition, frame index, state, force) of a spl
 once into memory with ``dataset.shards.iter_split_batches``; images are read one memory-mapped
 Parquet row group at a time (each image a zero-copy view of the group's buffers) and decoded
 per sample, with a small per-process cache, so DataLoader workers each open their own files
-lazily (after a fork or spawn nothing is shared). Loader workers run one intra-op thread
+lazily (after a fork or spawn nothing is shared). Loader workers run one intra-op torch thread
 (:func:`loader_worker_init`).
 :class:`RowGroupSampler` shuffles in a row-group-friendly order so random access rarely
 re-reads a row group, while each batch still mixes many clips (``SHUFFLE_ROW_GROUPS``).
@@ -284,12 +284,13 @@ def load_info(root: Path) -> DatasetInfo:
 
 
 def loader_worker_init(worker_id: int) -> None:
-    """A DataLoader worker's set-up: one intra-op thread for torch and OpenCV. A worker
-    decodes one sample at a time; more threads only contend with the training process and
-    the other workers (two threads per worker beside a training job halve the loader's rate)."""
+    """A DataLoader worker's set-up: one intra-op torch thread. A worker decodes one sample at
+    a time; more threads only contend with the training process and the other workers (two
+    threads per worker beside a training job halve the loader's rate). OpenCV's pool is left
+    alone: reconfiguring it in a forked child whose parent had used it deadlocks, and PNG
+    decoding runs on one thread anyway."""
     del worker_id
     torch.set_num_threads(1)
-    cv2.setNumThreads(1)
 
 
 def collate_samples(samples: Sequence[Sample]) -> Sample:
