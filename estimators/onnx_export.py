@@ -43,8 +43,6 @@ from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from estimators.data import (
-    IMAGENET_MEAN,
-    IMAGENET_STD,
     FrameDataset,
     Normalisation,
     SequenceDataset,
@@ -52,6 +50,7 @@ from estimators.data import (
     decode_png,
 )
 from estimators.errors import EstimatorError
+from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD, prepare_images
 from estimators.models import ModelKind
 from estimators.runs import LoadedRun, load_run, make_dataset
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
@@ -176,7 +175,9 @@ def check_rows(
     )
     rows = _pick_rows(len(ds), n_rows)
     samples = [ds[int(r)] for r in rows]
-    images = torch.stack([s["image"] for s in samples])
+    images = torch.stack([torch.as_tensor(s["image"]) for s in samples])
+    if images.dtype == torch.uint8:  # frames come as uint8 BGR; the run's pipeline normalises
+        images = prepare_images(images, torch.device("cpu"))
     state_z = torch.stack([s["state"] for s in samples])
     expected = _torch_force(run, images, state_z)
     inputs: dict[str, NDArray[Any]] = {}

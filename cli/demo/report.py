@@ -129,12 +129,13 @@ def _looprate_lines(looprate: Mapping[str, Any] | None) -> list[str]:
         f"V+S / RNN: **{ratio:.2f}×** (from `{LOOPRATE_FILE}`).",
     ]
     settings = looprate.get("settings")
+    ran = looprate.get("runtime")
     if isinstance(settings, dict):
         lines += [
             "",
             "The study's online loop (camera frame to estimate), untrained weights: "
             f"{settings.get('backbone')} at {settings.get('image_size')} px, "
-            f"{settings.get('runtime')} on {settings.get('device')}, "
+            f"{ran or settings.get('runtime')} on {settings.get('device')}, "
             f"{settings.get('iterations')} iterations.",
         ]
     return lines
