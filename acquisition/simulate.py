@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -341,10 +341,23 @@ def simulate_sessions(
     *,
     workers: int = 1,
     on_done: Callable[[WriteStats], None] | None = None,
+    executor: Executor | None = None,
 ) -> list[WriteStats]:
-    """Run ``jobs`` (in a process pool when ``workers > 1``); results in job order."""
+    """Run ``jobs`` (on ``executor`` if given, e.g. a Ray cluster's, else in a process pool
+    when ``workers > 1``); results in job order. Jobs carry paths; each writes its own file."""
     results: dict[str, WriteStats] = {}
-    if workers <= 1:
+    if executor is not None:
+        futures = {executor.submit(run_job, job): job for job in jobs}
+        try:
+            for fut in as_completed(futures):
+                stats = fut.result()
+                results[futures[fut].clip] = stats
+                if on_done:
+                    on_done(stats)
+        finally:
+            for fut in futures:
+                fut.cancel()
+    elif workers <= 1:
         for job in jobs:
             stats = run_job(job)
             results[job.clip] = stats

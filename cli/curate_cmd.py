@@ -17,12 +17,15 @@ from rich.progress import (
 )
 
 from cli.errors import domain_errors, fail
+from cli.executors import ExecutorOption, RayAddressOption, job_backend
 
 
 def curate(
     manifest: Annotated[Path, typer.Option("--manifest", "-m", help="The split manifest.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder the dataset is written to.")],
     workers: Annotated[int, typer.Option(help="Worker processes (1: in this process).")] = 1,
+    executor: ExecutorOption = "process",
+    ray_address: RayAddressOption = None,
     method: Annotated[
         str, typer.Option(help="'interp': filter and interpolate; 'hold': latest sample.")
     ] = "interp",
@@ -63,6 +66,7 @@ def curate(
     """Curate the manifest's clips into aligned, cropped Parquet/PNG shards.
 
     Example: acq curate --manifest manifest.json --out dataset/ --workers 2
+    (on a Ray cluster: add --executor ray --ray-address HEAD:6379)
     """
     from dataset.curate import CurationEvent, curate_dataset
     from schemas.dataset import CurationParameters
@@ -123,16 +127,20 @@ def curate(
                     progress.console.print(f"  {e.clip}: {e.detail}")
                 elif e.kind == "shards":
                     progress.update(overall, note=f"writing {e.detail} shards")
+                elif e.kind == "complete":
+                    progress.console.print(f"{out}: {e.detail}")
 
-            info = curate_dataset(
-                manifest,
-                out,
-                params,
-                sessions_root=sessions,
-                workers=workers,
-                on_event=on_event,
-                camera_latency_s=None if camera_latency_ms is None else camera_latency_ms / 1e3,
-            )
+            with job_backend(executor, workers, ray_address) as backend:
+                info = curate_dataset(
+                    manifest,
+                    out,
+                    params,
+                    sessions_root=sessions,
+                    workers=workers,
+                    executor=backend,
+                    on_event=on_event,
+                    camera_latency_s=None if camera_latency_ms is None else camera_latency_ms / 1e3,
+                )
     rows = ", ".join(f"{split}: {s.rows}" for split, s in info.splits.items())
     console.print(f"wrote {out}: {len(info.shards)} shards; rows {rows}")
 

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from cli.errors import domain_errors, fail
+from cli.executors import ExecutorOption, RayAddressOption, futures_executor
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -36,6 +37,8 @@ def simulate(
     size: Annotated[str, typer.Option(help="Image size WxH.")] = "960x540",
     seed: Annotated[int, typer.Option(help="Seed of the whole run (clips differ by name).")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
+    executor: ExecutorOption = "process",
+    ray_address: RayAddressOption = None,
     encoding: Annotated[str, typer.Option(help="Image encoding: png or jpeg.")] = "png",
 ) -> None:
     """Write simulated sessions laid out exactly as live recordings.
@@ -70,11 +73,13 @@ def simulate(
             console=console,
         ) as progress:
             task = progress.add_task("clips", total=len(jobs), last="")
-            results = simulate_sessions(
-                jobs,
-                workers=max(1, workers),
-                on_done=lambda s: progress.update(task, advance=1, last=s.path.name),
-            )
+            with futures_executor(executor, max(1, workers), ray_address) as pool:
+                results = simulate_sessions(
+                    jobs,
+                    workers=max(1, workers),
+                    on_done=lambda s: progress.update(task, advance=1, last=s.path.name),
+                    executor=pool,
+                )
     total = sum(r.total_s for r in results)
     simulated = clip_seconds * len(results)
     console.print(

@@ -10,7 +10,8 @@ call (``drain``). Inline runs (one worker, no executor) call the tasks in turn o
 thread with the run's own progress callable. Two backends ship:
 
 - ``ProcessPoolBackend``: a local pool whose workers a fork server starts; each worker reports
-  on a multiprocessing queue its initializer hands it.
+  on a multiprocessing queue its initializer hands it, and ends when the run's process ends
+  (killed, say), so no worker goes on writing and the fork server and resource tracker exit.
 - ``ExecutorBackend``: any ``concurrent.futures.Executor``; its tasks report no frame progress
   (a job is reported when it finishes).
 
@@ -21,7 +22,11 @@ its ``drain`` takes them off.
 
 from __future__ import annotations
 
+import os
 import queue
+import select
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from multiprocessing import get_context
@@ -87,9 +92,51 @@ class _QueueProgress:
         self.sink.put(FrameReport(clip, done, total))
 
 
-def _set_worker_progress(sink: Queue[FrameReport]) -> None:
+def _init_worker(sink: Queue[FrameReport], parent_pid: int) -> None:
+    """A pool worker's start: its progress queue, and death with the run's process."""
     global _WORKER_PROGRESS  # noqa: PLW0603 (one per worker process, set once)
     _WORKER_PROGRESS = _QueueProgress(sink)
+    die_with(parent_pid)
+
+
+#: The exit status of a worker whose run's process died.
+ORPHAN_EXIT = 70
+#: How often a worker without pidfds looks for its run's process, s.
+ORPHAN_POLL_S = 0.5
+
+
+def die_with(pid: int) -> None:
+    """End this process as soon as process ``pid`` ends.
+
+    A pool worker is a child of the fork server, not of the run's process, and holds the
+    pipes that keep the fork server and the resource tracker alive; a parent-death signal
+    (``PR_SET_PDEATHSIG``) would watch the fork server, which never dies first. So the worker
+    watches the run's process itself: a Linux pidfd, readable once it exits, else a poll.
+    """
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        os._exit(ORPHAN_EXIT)
+    except (AttributeError, OSError):
+        threading.Thread(target=_poll_pid, args=(pid,), name="orphan-watch", daemon=True).start()
+        return
+    threading.Thread(target=_wait_pidfd, args=(fd,), name="orphan-watch", daemon=True).start()
+
+
+def _wait_pidfd(fd: int) -> None:
+    select.select([fd], [], [])
+    os._exit(ORPHAN_EXIT)
+
+
+def _poll_pid(pid: int) -> None:
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(ORPHAN_EXIT)
+        except PermissionError:
+            pass
+        time.sleep(ORPHAN_POLL_S)
 
 
 def _pool_task(task: Callable[[J, ClipProgress | None], R], job: J) -> R:
@@ -106,7 +153,10 @@ class ProcessPoolBackend:
         self._sink: Queue[FrameReport] = ctx.Queue()
         try:
             self._pool = ProcessPoolExecutor(
-                workers, mp_context=ctx, initializer=_set_worker_progress, initargs=(self._sink,)
+                workers,
+                mp_context=ctx,
+                initializer=_init_worker,
+                initargs=(self._sink, os.getpid()),
             )
         except BaseException:
             self._close_sink()
