@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from concurrent.futures import Executor
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from typing import Annotated
 
 import typer
@@ -68,7 +68,9 @@ def futures_executor(
 
 
 @contextmanager
-def job_backend(executor: str, workers: int, ray_address: str | None) -> Iterator[JobBackend | None]:
+def job_backend(
+    executor: str, workers: int, ray_address: str | None
+) -> Iterator[JobBackend | None]:
     """A Ray ``JobBackend`` (frame progress through an actor) for ``ray``, None for ``process``."""
     check_executor(executor, ray_address)
     if executor == "process":
@@ -88,10 +90,10 @@ def _ray(workers: int, ray_address: str | None) -> Iterator[None]:
         import_ray()
     except RayUnavailableError as exc:
         raise fail(str(exc)) from exc
+    stack = ExitStack()
     try:
-        session = ray_session(ray_address, num_cpus=workers)
-        session.__enter__()
+        stack.enter_context(ray_session(ray_address, num_cpus=workers))
     except RayStartError as exc:
         raise fail(str(exc)) from exc
-    with session:
+    with stack:
         yield

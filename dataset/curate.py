@@ -16,6 +16,7 @@ import shutil
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +24,14 @@ import numpy.typing as npt
 import pyarrow as pa
 
 from dataset.align import align_clip
-from dataset.errors import CurationError, OutputExistsError
+from dataset.errors import CurationError, DatasetError, OutputExistsError
 from dataset.executor import ClipProgress, JobBackend, run_jobs
 from dataset.images import ImagePlan, process_frame
 from dataset.jobs import (
     WORK_DIR,
     ClipJob,
     ClipSummary,
+    check_session,
     check_source,
     load_cached,
     plan_jobs,
@@ -40,6 +42,7 @@ from dataset.jobs import (
 from dataset.reader import SessionReader, decode_image
 from dataset.shards import SplitShardWriter, shard_schema
 from dataset.stats import RunningStats, merge_all
+from dataset.verify import verify_dataset
 from schemas import topics
 from schemas.dataset import (
     DATA_DIR,
@@ -50,11 +53,12 @@ from schemas.dataset import (
     ShardInfo,
     SourceInfo,
     SplitSummary,
+    load_dataset_info,
 )
 from schemas.errors import SchemaError
 from schemas.features import FORCE_LABELS, N_STATE, TORQUE_NAMES
 from schemas.files import write_bytes_atomic
-from schemas.manifest import Split, Trim, load_manifest
+from schemas.manifest import Split, SplitManifest, Trim, load_manifest
 from schemas.session import CropBox, SessionInfo
 from schemas.version import software_version
 
@@ -103,10 +107,17 @@ def curate_clip(
     trim: Trim,
     progress: ClipProgress | None = None,
     camera_latency_s: float | None = None,
+    check_info: Callable[[SessionInfo], None] | None = None,
 ) -> ClipResult:
-    """Curate one clip: its rows (one per kept camera frame) and per-clip statistics."""
+    """Curate one clip: its rows (one per kept camera frame) and per-clip statistics.
+
+    ``check_info`` sees the session's own metadata before any stream is read (it raises to
+    refuse the file).
+    """
     with SessionReader(session) as reader:
         info = reader.info
+        if check_info is not None:
+            check_info(info)
         arrays = reader.read_arrays(images=False)
         aligned = align_clip(arrays, info, params, camera_latency_s)
         cam = arrays.camera
@@ -198,19 +209,28 @@ def _process_images(
 
 
 def run_job(job: ClipJob, progress: ClipProgress | None = None) -> ClipSummary:
-    """The executor's task: check the source, reuse the cached clip or curate and cache it."""
+    """The executor's task: check the source's hash, reuse the cached clip or check the
+    source's session metadata against the manifest entry, curate it and cache it."""
     check_source(job)
     cached = load_cached(job)
     if cached is not None:
         return cached
-    result = curate_clip(job.source, job.params, job.trim, progress, job.camera_latency_s)
+    result = curate_clip(
+        job.source,
+        job.params,
+        job.trim,
+        progress,
+        job.camera_latency_s,
+        check_info=partial(check_session, job),
+    )
     store_cached(job, result.table, result.summary)
     return result.summary
 
 
 @dataclass(frozen=True)
 class CurationEvent:
-    """Progress of a run: ``kind`` is ``start``, ``clip``, ``frames``, ``shards`` or ``done``."""
+    """Progress of a run: ``kind`` is ``start``, ``clip``, ``frames``, ``shards``, ``done``, or
+    ``complete`` (the output already held this very dataset: nothing was done)."""
 
     kind: str
     clip: str = ""
@@ -273,8 +293,11 @@ def curate_dataset(
 ) -> DatasetInfo:
     """Build contract 4's dataset under ``out_dir`` from a manifest; returns its info.
 
-    Resumes an interrupted run into the same ``out_dir`` (its ``.work/`` cache); refuses an
-    ``out_dir`` that already holds a finished dataset.
+    Resumes an interrupted run into the same ``out_dir`` (its ``.work/`` cache). An ``out_dir``
+    that already holds a finished dataset is left as it is: if that dataset is intact and was
+    curated from this manifest with these parameters, its info is returned (event
+    ``complete``), else ``OutputExistsError`` says why not. A run that fails keeps the clips it
+    finished under ``.work/`` for the next run, and its error says so.
     """
     emit: EventSink = on_event or (lambda _e: None)
     try:
@@ -289,14 +312,82 @@ def curate_dataset(
     out_dir = Path(out_dir)
     work_dir = out_dir / WORK_DIR
     if (out_dir / INFO_FILE).exists() and not work_dir.exists():
-        raise OutputExistsError(
-            f"{out_dir}: already holds a dataset ({INFO_FILE}); curate into a new directory"
-        )
+        done = _finished_dataset(out_dir, manifest_path, params)
+        emit(CurationEvent("complete", detail=f"complete: {done.reason}; nothing to do"))
+        return done.info
     jobs = plan_jobs(manifest, root, params, work_dir, camera_latency_s)
     if not jobs:
         raise CurationError(f"{manifest_path}: the manifest lists no clips")
     work_dir.mkdir(parents=True, exist_ok=True)
     emit(CurationEvent("start", total=len(jobs)))
+    try:
+        info = _build(manifest, manifest_path, out_dir, params, jobs, workers, executor, emit)
+    except DatasetError as exc:
+        _note_work_kept(exc, work_dir)
+        raise
+    shutil.rmtree(work_dir)
+    emit(CurationEvent("done", done=sum(s.rows for s in info.splits.values()), total=len(jobs)))
+    return info
+
+
+@dataclass(frozen=True)
+class _Finished:
+    info: DatasetInfo
+    reason: str
+
+
+def _finished_dataset(out_dir: Path, manifest_path: Path, params: CurationParameters) -> _Finished:
+    """The finished dataset at ``out_dir`` if it is intact and is this manifest's under these
+    parameters; else ``OutputExistsError`` with the first reason it is not."""
+
+    def refuse(why: str) -> OutputExistsError:
+        return OutputExistsError(
+            f"{out_dir}: already holds a dataset ({INFO_FILE}) that {why}; "
+            "curate into a new directory"
+        )
+
+    try:
+        info = load_dataset_info(out_dir / INFO_FILE)
+    except SchemaError as exc:
+        raise refuse(f"cannot be read ({exc})") from exc
+    copy = out_dir / MANIFEST_FILE
+    if not copy.is_file() or copy.read_bytes() != manifest_path.read_bytes():
+        raise refuse(f"was curated from another manifest than {manifest_path}")
+    if info.parameters != params:
+        raise refuse("was curated with other parameters")
+    report = verify_dataset(out_dir, hash_files=True)
+    if not report.ok:
+        raise refuse(f"is damaged ({report.problems[0]})")
+    return _Finished(
+        info, f"{report.shards_checked} intact shards of {manifest_path}, same parameters"
+    )
+
+
+def _note_work_kept(exc: DatasetError, work_dir: Path) -> None:
+    """Say in ``exc`` that the clips curated so far wait under ``work_dir`` (or remove
+    ``work_dir`` when it holds none)."""
+    if work_dir.is_dir() and not any(work_dir.glob("*.parquet")):
+        shutil.rmtree(work_dir, ignore_errors=True)
+        return
+    if exc.args and isinstance(exc.args[0], str):
+        exc.args = (
+            f"{exc.args[0]} (the clips curated so far are kept in {work_dir}: a rerun "
+            "resumes from them; delete it to start afresh)",
+            *exc.args[1:],
+        )
+
+
+def _build(
+    manifest: SplitManifest,
+    manifest_path: Path,
+    out_dir: Path,
+    params: CurationParameters,
+    jobs: list[ClipJob],
+    workers: int,
+    executor: Executor | JobBackend | None,
+    emit: EventSink,
+) -> DatasetInfo:
+    """Curate every job, then write the shards, the manifest copy and ``info.json``."""
     summaries = _execute(jobs, workers, executor, emit)
 
     shards: list[ShardInfo] = []
@@ -351,6 +442,4 @@ def curate_dataset(
     )
     write_bytes_atomic(out_dir / MANIFEST_FILE, manifest_path.read_bytes())
     write_bytes_atomic(out_dir / INFO_FILE, (info.model_dump_json(indent=2) + "\n").encode())
-    shutil.rmtree(work_dir)
-    emit(CurationEvent("done", done=sum(s.rows for s in all_s), total=len(jobs)))
     return info

@@ -66,5 +66,9 @@ class SourceChangedError(CurationError):
     """A source session's bytes differ from the manifest's sha256."""
 
 
+class SourceMismatchError(CurationError):
+    """A source session's own metadata names another clip than its manifest entry."""
+
+
 class OutputExistsError(CurationError, FileExistsError):
     """The output directory already holds a finished dataset."""

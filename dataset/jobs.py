@@ -15,14 +15,15 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dataset.errors import CurationError, SourceChangedError
+from dataset.errors import CurationError, SourceChangedError, SourceMismatchError
 from dataset.shards import write_table_atomic
 from dataset.stats import RunningStats
+from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters, FeatureStats
 from schemas.errors import SchemaError
 from schemas.files import sha256_file
 from schemas.manifest import Split, SplitManifest, Trim
-from schemas.session import CropBox
+from schemas.session import CropBox, SessionInfo
 
 #: Where per-clip results wait until the shards are written.
 WORK_DIR = ".work"
@@ -123,6 +124,25 @@ def check_source(job: ClipJob) -> None:
         raise SourceChangedError(
             f"clip {job.clip}: {job.source} has sha256 {actual}, the manifest says {job.sha256}; "
             "the source changed since the manifest was built"
+        )
+
+
+def check_session(job: ClipJob, info: SessionInfo) -> None:
+    """Refuse a source whose own ``session`` metadata is another clip than its manifest entry
+    (a manifest whose paths and hashes were swapped between clips, say): the clip's name,
+    configuration, material, tool and index must all agree."""
+    expected = ClipName.parse(job.clip)
+    actual = info.clip
+    fields = ("configuration", "material", "tool", "index")
+    differ = [
+        f"{name} {getattr(actual, name)} (manifest: {getattr(expected, name)})"
+        for name in fields
+        if getattr(actual, name) != getattr(expected, name)
+    ]
+    if differ:
+        raise SourceMismatchError(
+            f"clip {job.clip}: {job.source} records clip {actual.name} by its session "
+            f"metadata ({', '.join(differ)}); the manifest entry's path does not belong to it"
         )
 
 
