@@ -110,6 +110,7 @@ def curate(
         ) as progress:
             overall = progress.add_task("curate", total=None, note="")
             per_clip: dict[str, TaskID] = {}
+            complete: list[str] = []
 
             def on_event(e: CurationEvent) -> None:
                 if e.kind == "start":
@@ -128,7 +129,7 @@ def curate(
                 elif e.kind == "shards":
                     progress.update(overall, note=f"writing {e.detail} shards")
                 elif e.kind == "complete":
-                    progress.console.print(f"{out}: {e.detail}")
+                    complete.append(e.detail)
 
             with job_backend(executor, workers, ray_address) as backend:
                 info = curate_dataset(
@@ -141,6 +142,9 @@ def curate(
                     on_event=on_event,
                     camera_latency_s=None if camera_latency_ms is None else camera_latency_ms / 1e3,
                 )
+    if complete:
+        console.print(f"{out}: {complete[0]}")
+        return
     rows = ", ".join(f"{split}: {s.rows}" for split, s in info.splits.items())
     console.print(f"wrote {out}: {len(info.shards)} shards; rows {rows}")
 

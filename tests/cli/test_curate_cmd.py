@@ -65,6 +65,22 @@ def test_no_crop_keeps_the_recorded_size(manifest: Path, tmp_path: Path) -> None
     assert json.loads((out / "info.json").read_text())["image_size"] == list(fx.SIZE)
 
 
+def test_rerunning_on_a_finished_dataset_says_complete_and_exits_0(
+    manifest: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "twice"
+    args = ["curate", "--manifest", str(manifest), "--out", str(out), "--size", "16"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert f"{out}: complete: 2 intact shards of {manifest}, same parameters" in said
+    assert "wrote" not in said
+    other = CliRunner().invoke(app, [*args[:-1], "32"])
+    assert other.exit_code == 4
+    assert "other parameters" in other.output
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -72,6 +88,8 @@ def test_no_crop_keeps_the_recorded_size(manifest: Path, tmp_path: Path) -> None
         (["--crop", "1,2,3", "--size", "8"], "crop box '1,2,3'"),
         (["--crop", "0,0,8,8", "--no-crop"], "exclude each other"),
         (["--workers", "0"], "--workers"),
+        (["--executor", "dask"], "--executor 'dask': expected process or ray"),
+        (["--ray-address", "head:6379"], "--ray-address needs --executor ray"),
     ],
 )
 def test_bad_options_exit_2(manifest: Path, tmp_path: Path, args: list[str], message: str) -> None:

@@ -13,13 +13,13 @@ import pytest
 
 from dataset.align import align_clip
 from dataset.curate import CurationEvent, curate_clip, curate_dataset
-from dataset.errors import OutputExistsError, SourceChangedError
+from dataset.errors import OutputExistsError, SourceChangedError, SourceMismatchError
 from dataset.images import decode
 from dataset.reader import SessionReader
 from dataset.shards import read_split
 from dataset.stats import RunningStats
 from schemas.dataset import CurationParameters, DatasetInfo, QualityFlag, load_dataset_info
-from schemas.manifest import Split, Trim
+from schemas.manifest import Split, SplitManifest, Trim
 from tests.dataset import fixtures_curation as fx
 
 ASSIGNMENT = {
@@ -179,12 +179,66 @@ def test_an_interrupted_run_leaves_no_shard_and_the_next_finishes(
     assert not (target / ".work").exists()
 
 
-def test_a_finished_dataset_is_not_overwritten(
+def test_rerunning_on_the_finished_dataset_says_complete_and_changes_nothing(
     built: tuple[Path, DatasetInfo], manifest: Path
 ) -> None:
+    out, info = built
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    events: list[CurationEvent] = []
+    again = curate_dataset(manifest, out, PARAMS, on_event=events.append)
+    assert again == info
+    assert [e.kind for e in events] == ["complete"]
+    assert events[0].detail.startswith("complete: ")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_a_finished_dataset_of_other_parameters_or_damaged_is_refused(
+    built: tuple[Path, DatasetInfo], manifest: Path, tmp_path: Path
+) -> None:
     out, _info = built
-    with pytest.raises(OutputExistsError, match="already holds a dataset"):
+    with pytest.raises(OutputExistsError, match="already holds a dataset .* other parameters"):
+        curate_dataset(manifest, out, PARAMS.model_copy(update={"size": 48}))
+    damaged = tmp_path / "damaged"
+    shutil.copytree(out, damaged)
+    shard = sorted(damaged.rglob("shard-*.parquet"))[0]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    with pytest.raises(OutputExistsError, match=r"is damaged \(data/"):
+        curate_dataset(manifest, damaged, PARAMS)
+
+
+def test_a_manifest_with_swapped_paths_is_refused_by_the_sessions_own_metadata(
+    sessions: Path, tmp_path: Path
+) -> None:
+    manifest = fx.write_manifest(sessions, ASSIGNMENT, tmp_path / "manifest.json")
+    raw = SplitManifest.model_validate_json(manifest.read_text())
+    train, val = raw.splits[Split.TRAIN][0], raw.splits[Split.VAL][0]
+    raw.splits[Split.TRAIN][0] = train.model_copy(update={"path": val.path, "sha256": val.sha256})
+    raw.splits[Split.VAL][0] = val.model_copy(update={"path": train.path, "sha256": train.sha256})
+    manifest.write_text(raw.model_dump_json())
+    with pytest.raises(
+        SourceMismatchError,
+        match=r"^clip C_M1_T1_01: .*L2_M1_T1_01\.mcap records clip L2_M1_T1_01 .*"
+        r"configuration L2 \(manifest: C\)",
+    ):
+        curate_dataset(manifest, tmp_path / "out", PARAMS)
+    assert not (tmp_path / "out" / ".work").exists()  # nothing was curated: nothing kept
+
+
+def test_a_failed_run_says_where_the_clips_it_finished_wait(sessions: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "sessions"
+    shutil.copytree(sessions, copy)
+    manifest = fx.write_manifest(copy, ASSIGNMENT, tmp_path / "manifest.json")
+    with open(copy / "R1_M1_T1_01.mcap", "ab") as f:  # the last clip of the manifest
+        f.write(b"\0")
+    out = tmp_path / "out"
+    with pytest.raises(SourceChangedError) as caught:
         curate_dataset(manifest, out, PARAMS)
+    message = str(caught.value)
+    assert message.startswith("clip R1_M1_T1_01: ")
+    assert f"kept in {out / '.work'}: a rerun resumes from them" in message
+    assert len(list((out / ".work").glob("*.parquet"))) == 3
 
 
 def test_a_changed_source_is_refused_naming_clip_and_file(sessions: Path, tmp_path: Path) -> None:
