@@ -196,7 +196,7 @@ def test_a_finished_dataset_of_other_parameters_or_damaged_is_refused(
     built: tuple[Path, DatasetInfo], manifest: Path, tmp_path: Path
 ) -> None:
     out, _info = built
-    with pytest.raises(OutputExistsError, match="already holds a dataset .* other parameters"):
+    with pytest.raises(OutputExistsError, match=r"already holds a dataset .* other parameters"):
         curate_dataset(manifest, out, PARAMS.model_copy(update={"size": 48}))
     damaged = tmp_path / "damaged"
     shutil.copytree(out, damaged)

@@ -167,7 +167,7 @@ def test_the_executor_returns_results_and_the_tasks_own_errors(ray_cluster: Modu
     pool = RayExecutor()
     try:
         assert list(pool.map(pow, [2, 3], [5, 2])) == [32, 9]
-        with pytest.raises(SourceMismatchError, match="^clip C_M1_T1_07: refused$"):
+        with pytest.raises(SourceMismatchError, match=r"^clip C_M1_T1_07: refused$"):
             pool.submit(_fail, "C_M1_T1_07").result()
     finally:
         pool.shutdown()
