@@ -6,6 +6,12 @@ number of processes. Curation adds hashing the source, reading and decoding ever
 clock fits, filtering, resampling, the per-clip cache and the shards. Done means curation within
 25% of the floor (ratio ≥ 0.75).
 
+Each worker count runs on the local process pool and on Ray (``--executors``): a local Ray of
+that many CPUs, started before the clock starts and stopped after (its start-up is not timed;
+the first task on each Ray worker imports curation, as each pool worker does, and is). The
+scaling figure is total frames/s at 2 workers over total frames/s at 1, per executor; done
+means >= 1.7 on 2 cores.
+
 Run: ``.venv/bin/python bench/curate.py`` (simulates 960×540 sessions into a temporary folder;
 ``--sessions DIR`` reuses sessions from ``acq simulate``). The machine may be shared: figures
 from one run compare with each other, not with another run's.
@@ -89,8 +95,11 @@ def floor_fps(paths: list[Path], params: CurationParameters, workers: int) -> fl
     return sum(frames / seconds for frames, seconds in results) / workers
 
 
-def curate_fps(paths: list[Path], params: CurationParameters, workers: int, tmp: Path) -> float:
-    """Curation frames per second per worker, whole run (cache, shards and info included)."""
+def curate_fps(
+    paths: list[Path], params: CurationParameters, workers: int, tmp: Path, executor: str
+) -> float:
+    """Curation frames per second per worker, whole run (cache, shards and info included),
+    on the local pool (``process``) or on a local Ray of ``workers`` CPUs (``ray``)."""
     root = paths[0].parent
     manifest = SplitManifest(
         sessions_root=str(root),
@@ -107,9 +116,18 @@ def curate_fps(paths: list[Path], params: CurationParameters, workers: int, tmp:
     )
     manifest_path = tmp / f"manifest-{workers}.json"
     manifest_path.write_text(manifest.model_dump_json())
-    t0 = time.perf_counter()
-    info = curate_dataset(manifest_path, tmp / f"dataset-{workers}", params, workers=workers)
-    wall = time.perf_counter() - t0
+    out = tmp / f"dataset-{executor}-{workers}"
+    if executor == "process":
+        t0 = time.perf_counter()
+        info = curate_dataset(manifest_path, out, params, workers=workers)
+        wall = time.perf_counter() - t0
+    else:
+        from dataset.ray_executor import RayBackend, ray_session
+
+        with ray_session(num_cpus=workers), RayBackend() as backend:
+            t0 = time.perf_counter()
+            info = curate_dataset(manifest_path, out, params, executor=backend)
+            wall = time.perf_counter() - t0
     return info.splits[Split.TRAIN].rows / wall / workers
 
 
@@ -122,6 +140,9 @@ def main() -> None:
     parser.add_argument("--clips", type=int, default=2, help="Sessions to simulate (even).")
     parser.add_argument("--seconds", type=float, default=10.0, help="Length of each, s.")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument(
+        "--executors", nargs="+", default=["process", "ray"], choices=["process", "ray"]
+    )
     args = parser.parse_args()
     params = CurationParameters()  # the default: tissue crop, 224×224, interp
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -134,18 +155,30 @@ def main() -> None:
             f"{len(paths)} sessions of {args.seconds:.0f} s at 960x540 ready in "
             f"{time.perf_counter() - t0:.1f} s"
         )
+        total: dict[tuple[str, int], float] = {}
         for workers in args.workers:
             # Floor before and after curation: the machine is shared, its load drifts.
             before = floor_fps(paths, params, workers)
-            fps = curate_fps(paths, params, workers, tmp)
+            fps = {ex: curate_fps(paths, params, workers, tmp, ex) for ex in args.executors}
             after = floor_fps(paths, params, workers)
             floor = (before + after) / 2
             print(
-                f"{workers} worker(s): curation {fps:6.1f} frames/s per worker, "
-                f"floor {floor:6.1f} frames/s per worker (decode+crop+resize+encode; "
-                f"{before:.1f} before, {after:.1f} after); ratio {fps / floor:.2f} "
-                "(done: >= 0.75)"
+                f"{workers} worker(s): floor {floor:6.1f} frames/s per worker "
+                f"(decode+crop+resize+encode; {before:.1f} before, {after:.1f} after)"
             )
+            for ex, value in fps.items():
+                total[ex, workers] = value * workers
+                print(
+                    f"  {ex:7s}: curation {value:6.1f} frames/s per worker, "
+                    f"{value * workers:6.1f} in all; ratio to floor {value / floor:.2f} "
+                    "(done: >= 0.75)"
+                )
+        if 1 in args.workers and 2 in args.workers:
+            for ex in args.executors:
+                print(
+                    f"{ex:7s}: 2 workers / 1 worker = {total[ex, 2] / total[ex, 1]:.2f} "
+                    "(goal: >= 1.7 on 2 cores)"
+                )
 
 
 if __name__ == "__main__":
