@@ -15,9 +15,9 @@ thread with the run's own progress callable. Two backends ship:
 - ``ExecutorBackend``: any ``concurrent.futures.Executor``; its tasks report no frame progress
   (a job is reported when it finishes).
 
-An executor with a channel of its own (a cluster's queue, say) is one more ``JobBackend``: its
-``submit`` passes each task a picklable ``ClipProgress`` that puts reports on the channel, and
-its ``drain`` takes them off.
+An executor with a channel of its own is one more ``JobBackend``: its ``submit`` passes each
+task a picklable ``ClipProgress`` that puts reports on the channel, and its ``drain`` takes
+them off. ``dataset.ray_executor.RayBackend`` is one (Ray tasks, a Ray actor as the channel).
 """
 
 from __future__ import annotations
