@@ -156,12 +156,14 @@ def main() -> None:
             f"{time.perf_counter() - t0:.1f} s"
         )
         total: dict[tuple[str, int], float] = {}
+        floors: dict[int, float] = {}
         for workers in args.workers:
             # Floor before and after curation: the machine is shared, its load drifts.
             before = floor_fps(paths, params, workers)
             fps = {ex: curate_fps(paths, params, workers, tmp, ex) for ex in args.executors}
             after = floor_fps(paths, params, workers)
             floor = (before + after) / 2
+            floors[workers] = floor * workers
             print(
                 f"{workers} worker(s): floor {floor:6.1f} frames/s per worker "
                 f"(decode+crop+resize+encode; {before:.1f} before, {after:.1f} after)"
@@ -174,6 +176,10 @@ def main() -> None:
                     "(done: >= 0.75)"
                 )
         if 1 in args.workers and 2 in args.workers:
+            print(
+                f"floor  : 2 workers / 1 worker = {floors[2] / floors[1]:.2f} "
+                "(what the machine gives two processes now)"
+            )
             for ex in args.executors:
                 print(
                     f"{ex:7s}: 2 workers / 1 worker = {total[ex, 2] / total[ex, 1]:.2f} "
