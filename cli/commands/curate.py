@@ -16,8 +16,8 @@ from rich.progress import (
     TimeElapsedColumn,
 )
 
-from cli.commands.executors import ExecutorOption, RayAddressOption, job_backend
 from cli.errors import domain_errors, fail
+from cli.executors import ExecutorOption, RayAddressOption, job_backend
 
 
 def curate(

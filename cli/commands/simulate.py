@@ -9,8 +9,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cli.commands.executors import ExecutorOption, RayAddressOption, futures_executor
 from cli.errors import domain_errors, fail
+from cli.executors import ExecutorOption, RayAddressOption, futures_executor
 
 
 def parse_size(text: str) -> tuple[int, int]:
