@@ -11,7 +11,7 @@ import json
 import re
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -345,9 +345,12 @@ def import_bags(
     *,
     workers: int = 1,
     on_done: Callable[[ImportResult], None] | None = None,
+    executor: Executor | None = None,
 ) -> list[ImportResult]:
-    """Import every bag of ``paths`` (bags, or folders of bags); ``workers`` > 1 uses a process
-    pool (one bag per task). Two bags named for the same clip are refused before anything is
+    """Import every bag of ``paths`` (bags, or folders of bags), one task per bag: on
+    ``executor`` when given (a Ray executor, say: tasks get paths, so the bags and ``out_dir``
+    must be on a filesystem every worker sees), else a local process pool of ``workers`` when
+    that is more than one. Two bags named for the same clip are refused before anything is
     written."""
     options = options or ImportOptions()
     bags = find_bags(paths)
@@ -357,6 +360,8 @@ def import_bags(
         )
     _check_clashes(bags)
     results: list[ImportResult] = []
+    if executor is not None:
+        return _run_on(executor, bags, out_dir, options, on_done)
     if workers <= 1 or len(bags) <= 1:
         for bag in bags:
             r = import_bag(bag, out_dir, options)
@@ -365,12 +370,23 @@ def import_bags(
                 on_done(r)
         return results
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(import_bag, bag, out_dir, options) for bag in bags]
-        for fut in futures:
-            r = fut.result()
-            results.append(r)
-            if on_done is not None:
-                on_done(r)
+        return _run_on(pool, bags, out_dir, options, on_done)
+
+
+def _run_on(
+    pool: Executor,
+    bags: Sequence[Path],
+    out_dir: Path,
+    options: ImportOptions,
+    on_done: Callable[[ImportResult], None] | None,
+) -> list[ImportResult]:
+    results: list[ImportResult] = []
+    futures = [pool.submit(import_bag, bag, out_dir, options) for bag in bags]
+    for fut in futures:
+        r = fut.result()
+        results.append(r)
+        if on_done is not None:
+            on_done(r)
     return results
 
 

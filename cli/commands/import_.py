@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 
 from cli.errors import domain_errors
+from cli.executors import ExecutorOption, RayAddressOption, futures_executor
 
 import_app = typer.Typer(
     name="import",
@@ -43,10 +44,14 @@ def rosbag(
         str | None, typer.Option(help="Clip name (default: from the bag's name, e.g. C_M1_T1_3).")
     ] = None,
     workers: Annotated[int, typer.Option(help="Bags imported at once (processes).")] = 1,
+    executor: ExecutorOption = "process",
+    ray_address: RayAddressOption = None,
 ) -> None:
     """Import dVRK bags, one session per bag, named and described like a recorded one.
 
     Example: acq import rosbag bags/C_M1_T1_3.bag --out sessions/
+    (on a Ray cluster: add --executor ray --ray-address HEAD:6379; bags and --out on a shared
+    filesystem)
     """
     from acquisition.importers.profiles import parse_maps
     from acquisition.importers.rosbag_import import ImportOptions, ImportResult, import_bags
@@ -64,7 +69,10 @@ def rosbag(
                 f"{r.messages} messages, {r.bag_seconds:.1f} s)"
             )
 
-        results = import_bags(paths, out, options, workers=max(1, workers), on_done=done)
+        with futures_executor(executor, max(1, workers), ray_address) as pool:
+            results = import_bags(
+                paths, out, options, workers=max(1, workers), on_done=done, executor=pool
+            )
     console.print(f"imported {len(results)} bag(s) into {out}")
 
 

@@ -189,6 +189,34 @@ def test_simulate_runs_its_clips_as_ray_tasks(ray_cluster: ModuleType, tmp_path:
             assert reader.info.clip == ClipName.parse(name)
 
 
+def test_bags_import_as_ray_tasks_with_the_same_bytes_as_in_process(
+    ray_cluster: ModuleType, tmp_path: Path
+) -> None:
+    from tests.acquisition.importers import fixtures_bags as fb
+
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    fb.study_bag(fb.CLIP_A, bags / "C_M1_T1_2.bag")
+    fb.study_bag(fb.CLIP_B, bags / "C_M1_T1_03.bag")
+    outs = {}
+    for how in ("process", "ray"):
+        out = tmp_path / how
+        result = CliRunner().invoke(
+            app,
+            [
+                *("import", "rosbag", str(bags), "--out", str(out)),
+                "--workers",
+                "2",
+                "--executor",
+                how,
+            ],
+        )
+        assert result.exit_code == 0, result.output
+        outs[how] = _hashes(out)
+    assert sorted(outs["ray"]) == ["C_M1_T1_02.mcap", "C_M1_T1_03.mcap"]
+    assert outs["ray"] == outs["process"]
+
+
 def test_without_ray_the_executor_is_one_clear_line(
     monkeypatch: pytest.MonkeyPatch, manifest: Path, tmp_path: Path
 ) -> None:
