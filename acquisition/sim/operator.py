@@ -97,6 +97,186 @@ def _min_jerk_duration(distance_m: float, mean_speed_mps: float, floor_s: float)
     return max(distance_m / mean_speed_mps, floor_s)
 
 
+@dataclass
+class _Arm:
+    """The operator's keyframed signals and rest pose while one clip's actions are planned."""
+
+    rest: F64
+    """Rest tool-tip position, stage frame (m)."""
+    roll0: float
+    """The clip's base roll (rad); each approach draws a new roll around it."""
+    jaw_rest: float = 0.25
+    pos: _Track = field(init=False)
+    wrist: _Track = field(init=False)
+    jaw: _Track = field(init=False)
+    jaw_sp: _Track = field(init=False)
+    grasp_spans: list[tuple[float, float]] = field(default_factory=list)
+    """(start s, end s) of each grasp."""
+
+    def __post_init__(self) -> None:
+        self.pos = _Track(self.rest.copy())
+        self.wrist = _Track(self.wrist_rest.copy())
+        self.jaw = _Track(np.array([self.jaw_rest]))
+        self.jaw_sp = _Track(np.array([self.jaw_rest]))
+
+    @property
+    def wrist_rest(self) -> F64:
+        """Rest wrist angles (roll, pitch, yaw; rad)."""
+        return np.array([self.roll0, 0.0, 0.0])
+
+    def home_time(self, p: F64) -> float:
+        """Seconds to return from ``p`` to rest and settle there."""
+        return _min_jerk_duration(float(np.linalg.norm(p - self.rest)), 0.02, 0.4) + _FINAL_REST_S
+
+    def move_jaw(self, t0: float, t1: float, angle_rad: float) -> None:
+        """Move the jaw and its setpoint together (no tissue between the jaws)."""
+        self.jaw.move(t0, t1, np.array([angle_rad]))
+        self.jaw_sp.move(t0, t1, np.array([angle_rad]))
+
+
+@dataclass(frozen=True)
+class _Approach:
+    """The move above the next touch point that palpations and pulls start with."""
+
+    target_xy: F64
+    """Touch point on the tissue surface, stage frame (m)."""
+    hover: float
+    """Height above the surface of the approach point (m)."""
+    approach: F64
+    """The point above ``target_xy`` at ``hover`` (m)."""
+    t_move: float
+    """Duration of the approach move (s)."""
+    wrist: F64
+    """Wrist angles reached during the approach (rad)."""
+
+
+def _draw_approach(rng: np.random.Generator, arm: _Arm) -> _Approach:
+    """Draw the next touch point, the approach above it and the wrist angles to reach."""
+    hx, hy = TOUCH_HALF_EXTENT_M
+    target_xy = np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy)])
+    hover = float(rng.uniform(0.004, 0.008))
+    approach = np.array([target_xy[0], target_xy[1], hover])
+    t_move = _min_jerk_duration(
+        float(np.linalg.norm(approach - arm.pos.value)), float(rng.uniform(0.01, 0.025)), 0.3
+    )
+    roll0 = arm.roll0
+    new_wrist = np.array(
+        [roll0 + rng.uniform(-0.3, 0.3), rng.uniform(-0.25, 0.25), rng.uniform(-0.25, 0.25)]
+    )
+    return _Approach(target_xy, hover, approach, t_move, new_wrist)
+
+
+def _plan_palpate(
+    rng: np.random.Generator,
+    arm: _Arm,
+    a: _Approach,
+    t: float,
+    clip_seconds: float,
+    instantaneous_stiffness: float,
+) -> float | None:
+    """Keyframe one palpation from ``t``; its end time, or None (nothing moved) if it does not
+    fit in the clip with the way home."""
+    force = float(rng.uniform(1.0, 8.0))
+    depth = (force / instantaneous_stiffness) ** (2.0 / 3.0)
+    t_press = float(rng.uniform(0.5, 1.5))
+    t_hold = float(rng.uniform(0.2, 1.0))
+    t_release = float(rng.uniform(0.3, 0.8))
+    duration = a.t_move + t_press + t_hold + t_release
+    if t + duration + arm.home_time(a.approach) > clip_seconds:
+        return None
+    arm.pos.move(t, t + a.t_move, a.approach)
+    arm.wrist.move(t, t + a.t_move, a.wrist)
+    arm.move_jaw(t, t + a.t_move, float(rng.uniform(0.0, 0.1)))
+    t += a.t_move
+    arm.pos.move(t, t + t_press, np.array([a.target_xy[0], a.target_xy[1], -depth]))
+    t += t_press + t_hold
+    arm.pos.move(t, t + t_release, a.approach)
+    t += t_release
+    return t
+
+
+def _drag_end_xy(rng: np.random.Generator, target_xy: F64, grasp_stiffness_n_per_m: float) -> F64:
+    """Where a drag from ``target_xy`` ends (m, stage frame): a random direction, its length
+    set by a target lateral force, kept within reach of the touch region."""
+    hx, hy = TOUCH_HALF_EXTENT_M
+    angle = float(rng.uniform(0.0, 2.0 * np.pi))
+    lateral_n = float(rng.uniform(0.5, 3.0))
+    distance = float(np.clip(lateral_n / grasp_stiffness_n_per_m, 0.005, 0.02))
+    end_xy = target_xy + distance * np.array([np.cos(angle), np.sin(angle)])
+    reach = np.array([hx, hy]) + _DRAG_MARGIN_M
+    clipped: F64 = np.clip(end_xy, -reach, reach)
+    return clipped
+
+
+def _plan_pull(
+    rng: np.random.Generator,
+    arm: _Arm,
+    a: _Approach,
+    t: float,
+    clip_seconds: float,
+    grasp_stiffness_n_per_m: float,
+) -> float | None:
+    """Keyframe one grasp-and-drag from ``t``; its end time, or None (nothing moved) if it
+    does not fit in the clip with the way home."""
+    grasp_depth = float(rng.uniform(0.001, 0.0025))
+    t_down = float(rng.uniform(0.3, 0.6))
+    t_close = float(rng.uniform(0.25, 0.4))
+    end_xy = _drag_end_xy(rng, a.target_xy, grasp_stiffness_n_per_m)
+    drag = float(np.linalg.norm(end_xy - a.target_xy))
+    t_drag = _min_jerk_duration(drag, float(rng.uniform(0.008, 0.02)), 0.5)
+    t_hold = float(rng.uniform(0.2, 0.6))
+    t_open = float(rng.uniform(0.25, 0.4))
+    t_lift = float(rng.uniform(0.3, 0.6))
+    end_hover = np.array([end_xy[0], end_xy[1], a.hover])
+    duration = a.t_move + t_down + t_close + t_drag + t_hold + t_open + t_lift
+    if t + duration + arm.home_time(end_hover) > clip_seconds:
+        return None
+    opened = float(rng.uniform(0.5, 0.8))
+    arm.pos.move(t, t + a.t_move, a.approach)
+    arm.wrist.move(t, t + a.t_move, a.wrist)
+    arm.move_jaw(t, t + a.t_move, opened)
+    t += a.t_move
+    arm.pos.move(t, t + t_down, np.array([a.target_xy[0], a.target_xy[1], -grasp_depth]))
+    t += t_down
+    # The jaw stops on the tissue; its setpoint goes further (the squeeze).
+    arm.jaw.move(t, t + t_close, np.array([float(rng.uniform(0.02, 0.06))]))
+    arm.jaw_sp.move(t, t + t_close, np.array([float(rng.uniform(-0.2, -0.1))]))
+    t += t_close
+    grasp_from = t
+    arm.pos.move(t, t + t_drag, np.array([end_xy[0], end_xy[1], -grasp_depth]))
+    t += t_drag + t_hold
+    arm.grasp_spans.append((grasp_from, t))
+    arm.move_jaw(t, t + t_open, opened)
+    t += t_open
+    arm.pos.move(t, t + t_lift, end_hover)
+    t += t_lift
+    return t
+
+
+def _plan_rest(rng: np.random.Generator, arm: _Arm, t: float, clip_seconds: float) -> float | None:
+    """Keyframe one rise-and-hold from ``t``; its end time, or None (nothing moved) if it does
+    not fit in the clip with the way home."""
+    height = float(rng.uniform(0.01, 0.03))
+    up = np.array([arm.pos.value[0], arm.pos.value[1], height])
+    t_up = _min_jerk_duration(float(np.linalg.norm(up - arm.pos.value)), 0.02, 0.3)
+    t_rest = float(rng.uniform(0.5, 2.0))
+    if t + t_up + t_rest + arm.home_time(up) > clip_seconds:
+        return None
+    arm.pos.move(t, t + t_up, up)
+    arm.move_jaw(t, t + t_up, arm.jaw_rest)
+    t += t_up + t_rest
+    return t
+
+
+def _plan_home(arm: _Arm, t: float, clip_seconds: float) -> None:
+    """Keyframe the return to the rest pose from ``t``, cut short to end inside the clip."""
+    t_home = _min_jerk_duration(float(np.linalg.norm(arm.rest - arm.pos.value)), 0.02, 0.4)
+    t_home = min(t_home, max(clip_seconds - t - 0.05, 0.05))
+    arm.pos.move(t, t + t_home, arm.rest)
+    arm.wrist.move(t, t + t_home, arm.wrist_rest)
+    arm.move_jaw(t, t + t_home, arm.jaw_rest)
+
+
 def plan_operator(
     rng: np.random.Generator,
     clip_seconds: float,
@@ -110,21 +290,9 @@ def plan_operator(
     ``grasp_stiffness_n_per_m`` (N/m) sets each drag's length (5-20 mm) from a target lateral
     force of 0.5-3 N, so pulls stay in the study's lateral-force range on both materials.
     """
-    hx, hy = TOUCH_HALF_EXTENT_M
     rest = np.array([rng.uniform(-0.005, 0.005), rng.uniform(-0.005, 0.005), REST_HEIGHT_M])
-    roll0 = rng.uniform(-0.4, 0.4)
-    wrist_rest = np.array([roll0, 0.0, 0.0])
-    jaw_rest = 0.25
-    pos = _Track(rest.copy())
-    wrist = _Track(wrist_rest.copy())
-    jaw = _Track(np.array([jaw_rest]))
-    jaw_sp = _Track(np.array([jaw_rest]))
-    grasp_spans: list[tuple[float, float]] = []
+    arm = _Arm(rest=rest, roll0=rng.uniform(-0.4, 0.4))
     actions: list[tuple[str, float, float]] = []
-
-    def home_time(p: F64) -> float:
-        return _min_jerk_duration(float(np.linalg.norm(p - rest)), 0.02, 0.4) + _FINAL_REST_S
-
     t = float(rng.uniform(0.3, 0.6))
     # A short clip still gets its opening actions if they fit: each is redrawn a few times
     # before giving up (a later action that does not fit ends the sequence).
@@ -136,122 +304,47 @@ def plan_operator(
             if first
             else str(rng.choice(["palpate", "pull", "rest"], p=list(ACTION_ODDS)))
         )
-        target_xy = np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy)])
-        hover = float(rng.uniform(0.004, 0.008))
-        approach = np.array([target_xy[0], target_xy[1], hover])
-        t_move = _min_jerk_duration(
-            float(np.linalg.norm(approach - pos.value)), float(rng.uniform(0.01, 0.025)), 0.3
-        )
-        new_wrist = np.array(
-            [roll0 + rng.uniform(-0.3, 0.3), rng.uniform(-0.25, 0.25), rng.uniform(-0.25, 0.25)]
-        )
+        a = _draw_approach(rng, arm)
         if kind == "palpate":
-            force = float(rng.uniform(1.0, 8.0))
-            depth = (force / instantaneous_stiffness) ** (2.0 / 3.0)
-            t_press = float(rng.uniform(0.5, 1.5))
-            t_hold = float(rng.uniform(0.2, 1.0))
-            t_release = float(rng.uniform(0.3, 0.8))
-            duration = t_move + t_press + t_hold + t_release
-            if t + duration + home_time(approach) > clip_seconds:
-                if first and retries > 0:
-                    retries -= 1
-                    continue
-                break
-            start = t
-            pos.move(t, t + t_move, approach)
-            wrist.move(t, t + t_move, new_wrist)
-            closed = float(rng.uniform(0.0, 0.1))
-            jaw.move(t, t + t_move, np.array([closed]))
-            jaw_sp.move(t, t + t_move, np.array([closed]))
-            t += t_move
-            pos.move(t, t + t_press, np.array([target_xy[0], target_xy[1], -depth]))
-            t += t_press + t_hold
-            pos.move(t, t + t_release, approach)
-            t += t_release
+            end = _plan_palpate(rng, arm, a, t, clip_seconds, instantaneous_stiffness)
         elif kind == "pull":
-            grasp_depth = float(rng.uniform(0.001, 0.0025))
-            t_down = float(rng.uniform(0.3, 0.6))
-            t_close = float(rng.uniform(0.25, 0.4))
-            angle = float(rng.uniform(0.0, 2.0 * np.pi))
-            lateral_n = float(rng.uniform(0.5, 3.0))
-            distance = float(np.clip(lateral_n / grasp_stiffness_n_per_m, 0.005, 0.02))
-            end_xy = target_xy + distance * np.array([np.cos(angle), np.sin(angle)])
-            reach = np.array([hx, hy]) + _DRAG_MARGIN_M
-            end_xy = np.clip(end_xy, -reach, reach)
-            drag = float(np.linalg.norm(end_xy - target_xy))
-            t_drag = _min_jerk_duration(drag, float(rng.uniform(0.008, 0.02)), 0.5)
-            t_hold = float(rng.uniform(0.2, 0.6))
-            t_open = float(rng.uniform(0.25, 0.4))
-            t_lift = float(rng.uniform(0.3, 0.6))
-            end_hover = np.array([end_xy[0], end_xy[1], hover])
-            duration = t_move + t_down + t_close + t_drag + t_hold + t_open + t_lift
-            if t + duration + home_time(end_hover) > clip_seconds:
-                if first and retries > 0:
-                    retries -= 1
-                    continue
-                break
-            start = t
-            opened = float(rng.uniform(0.5, 0.8))
-            pos.move(t, t + t_move, approach)
-            wrist.move(t, t + t_move, new_wrist)
-            jaw.move(t, t + t_move, np.array([opened]))
-            jaw_sp.move(t, t + t_move, np.array([opened]))
-            t += t_move
-            pos.move(t, t + t_down, np.array([target_xy[0], target_xy[1], -grasp_depth]))
-            t += t_down
-            # The jaw stops on the tissue; its setpoint goes further (the squeeze).
-            jaw.move(t, t + t_close, np.array([float(rng.uniform(0.02, 0.06))]))
-            jaw_sp.move(t, t + t_close, np.array([float(rng.uniform(-0.2, -0.1))]))
-            t += t_close
-            grasp_from = t
-            pos.move(t, t + t_drag, np.array([end_xy[0], end_xy[1], -grasp_depth]))
-            t += t_drag + t_hold
-            grasp_spans.append((grasp_from, t))
-            jaw.move(t, t + t_open, np.array([opened]))
-            jaw_sp.move(t, t + t_open, np.array([opened]))
-            t += t_open
-            pos.move(t, t + t_lift, end_hover)
-            t += t_lift
+            end = _plan_pull(rng, arm, a, t, clip_seconds, grasp_stiffness_n_per_m)
         else:
-            height = float(rng.uniform(0.01, 0.03))
-            up = np.array([pos.value[0], pos.value[1], height])
-            t_up = _min_jerk_duration(float(np.linalg.norm(up - pos.value)), 0.02, 0.3)
-            t_rest = float(rng.uniform(0.5, 2.0))
-            if t + t_up + t_rest + home_time(up) > clip_seconds:
-                if first and retries > 0:
-                    retries -= 1
-                    continue
-                break
-            start = t
-            pos.move(t, t + t_up, up)
-            jaw.move(t, t + t_up, np.array([jaw_rest]))
-            jaw_sp.move(t, t + t_up, np.array([jaw_rest]))
-            t += t_up + t_rest
-        actions.append((kind, start, t))
+            end = _plan_rest(rng, arm, t, clip_seconds)
+        if end is None:
+            if first and retries > 0:
+                retries -= 1
+                continue
+            break
+        actions.append((kind, t, end))
         # A short pause between actions, as a teleoperator's hand settles.
-        t += float(rng.uniform(0.05, 0.3))
+        t = end + float(rng.uniform(0.05, 0.3))
+    _plan_home(arm, t, clip_seconds)
+    return _sample_plan(rng, arm, clip_seconds, rate_hz, tuple(actions))
 
-    t_home = _min_jerk_duration(float(np.linalg.norm(rest - pos.value)), 0.02, 0.4)
-    t_home = min(t_home, max(clip_seconds - t - 0.05, 0.05))
-    pos.move(t, t + t_home, rest)
-    wrist.move(t, t + t_home, wrist_rest)
-    jaw.move(t, t + t_home, np.array([jaw_rest]))
-    jaw_sp.move(t, t + t_home, np.array([jaw_rest]))
 
+def _sample_plan(
+    rng: np.random.Generator,
+    arm: _Arm,
+    clip_seconds: float,
+    rate_hz: float,
+    actions: tuple[tuple[str, float, float], ...],
+) -> OperatorPlan:
+    """Sample the keyframed signals on the physics grid and add hand tremor to the tip."""
     n = round(clip_seconds * rate_hz) + 1
     grid = np.arange(n) / rate_hz
-    tip = pos.sample(grid) + _tremor(rng, grid, clip_seconds)
+    tip = arm.pos.sample(grid) + _tremor(rng, grid, clip_seconds)
     grasped = np.zeros(n, dtype=bool)
-    for g0, g1 in grasp_spans:
+    for g0, g1 in arm.grasp_spans:
         grasped |= (grid >= g0) & (grid < g1)
     return OperatorPlan(
         t_s=grid,
         tip_stage_m=tip,
-        wrist_rad=wrist.sample(grid),
-        jaw_rad=jaw.sample(grid)[:, 0],
-        jaw_setpoint_rad=jaw_sp.sample(grid)[:, 0],
+        wrist_rad=arm.wrist.sample(grid),
+        jaw_rad=arm.jaw.sample(grid)[:, 0],
+        jaw_setpoint_rad=arm.jaw_sp.sample(grid)[:, 0],
         grasped=grasped,
-        actions=tuple(actions),
+        actions=actions,
     )
 
 
