@@ -216,13 +216,12 @@ class TissueLook:
     shininess: float
 
 
-def render_deformation(
-    frame: U8, view: PinholeView, look: TissueLook, deformation: Deformation
-) -> None:
-    """Redraw the patch of ``frame`` (H, W, 3 BGR, in place) that ``deformation`` changes."""
+def _patch_roi(view: PinholeView, deformation: Deformation) -> tuple[int, int, int, int] | None:
+    """The image rows and columns ``(c0, c1, r0, r1)`` (end exclusive, a 2 px margin) that the
+    deformation's bounds project to, or None when it changes no patch of at least 2 × 2."""
     x0, x1, y0, y1 = deformation.bounds_m()
     if x0 >= x1 or y0 >= y1:
-        return
+        return None
     corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
     px = view.project(corners)
     c0 = max(0, int(np.floor(px[:, 0].min())) - 2)
@@ -230,17 +229,24 @@ def render_deformation(
     r0 = max(0, int(np.floor(px[:, 1].min())) - 2)
     r1 = min(view.height, int(np.ceil(px[:, 1].max())) + 3)
     if c1 - c0 < 2 or r1 - r0 < 2:
-        return
-    roi_w, roi_h = c1 - c0, r1 - r0
-    # A coarse grid for the smooth field (pixel centres as cv2.resize places them), upsampled.
-    # Grid spacing about 1.3 mm on the tissue: a few samples per dimple σ and per wrinkle.
+        return None
+    return c0, c1, r0, r1
+
+
+def _grid_step(view: PinholeView, roi_w: int, roi_h: int) -> int:
+    """Pixels per coarse-grid sample: about 1.3 mm on the tissue, a few samples per dimple σ
+    and per wrinkle (1 for a patch under 8 samples across)."""
     step = max(1, int(1.3e-3 * view.focal_px / float(np.linalg.norm(view.position_m))))
     if min(roi_w, roi_h) < 8 * step:
         step = 1
-    gw, gh = -(-roi_w // step), -(-roi_h // step)
-    us = c0 + (np.arange(gw) + 0.5) * step - 0.5
-    vs = r0 + (np.arange(gh) + 0.5) * step - 0.5
-    u, v = np.meshgrid(us, vs)
+    return step
+
+
+def _shaded_fields(
+    view: PinholeView, look: TissueLook, deformation: Deformation, u: F64, v: F64
+) -> tuple[F32, F32, F32, F32]:
+    """At pixels ``(u, v)``: where the deformed surface seen there rests in the albedo texture
+    (map x, map y in texels), its diffuse gain and its specular term (grey levels)."""
     d = view.rays(u, v)
     cam = view.position_m
     t0 = -cam[2] / d[..., 2]
@@ -268,16 +274,41 @@ def render_deformation(
     tpm = look.texels_per_m
     map_x = ((rx + TISSUE_LENGTH_M / 2) * tpm - 0.5).astype(np.float32)
     map_y = ((ry + TISSUE_WIDTH_M / 2) * tpm - 0.5).astype(np.float32)
-    gain = diffuse.astype(np.float32)
-    spec255 = (255.0 * spec).astype(np.float32)
+    return map_x, map_y, diffuse.astype(np.float32), (255.0 * spec).astype(np.float32)
+
+
+def _upsample_fields(
+    fields: tuple[F32, F32, F32, F32], size: tuple[int, int], roi: tuple[int, int]
+) -> tuple[F32, F32, F32, F32]:
+    """The coarse fields resized (bilinear) to ``size`` (w, h), cut to ``roi`` (w, h)."""
+    roi_w, roi_h = roi
+    coarse = np.stack(fields, axis=-1)
+    fine = cv2.resize(coarse, size, interpolation=cv2.INTER_LINEAR)
+    up = np.asarray(fine, np.float32)[:roi_h, :roi_w]
+    map_x = np.ascontiguousarray(up[..., 0])
+    map_y = np.ascontiguousarray(up[..., 1])
+    return map_x, map_y, up[..., 2], up[..., 3]
+
+
+def render_deformation(
+    frame: U8, view: PinholeView, look: TissueLook, deformation: Deformation
+) -> None:
+    """Redraw the patch of ``frame`` (H, W, 3 BGR, in place) that ``deformation`` changes."""
+    roi = _patch_roi(view, deformation)
+    if roi is None:
+        return
+    c0, c1, r0, r1 = roi
+    roi_w, roi_h = c1 - c0, r1 - r0
+    # A coarse grid for the smooth field (pixel centres as cv2.resize places them), upsampled.
+    step = _grid_step(view, roi_w, roi_h)
+    gw, gh = -(-roi_w // step), -(-roi_h // step)
+    us = c0 + (np.arange(gw) + 0.5) * step - 0.5
+    vs = r0 + (np.arange(gh) + 0.5) * step - 0.5
+    u, v = np.meshgrid(us, vs)
+    fields = _shaded_fields(view, look, deformation, u, v)
     if step > 1:
-        coarse = np.stack([map_x, map_y, gain, spec255], axis=-1)
-        fine = cv2.resize(coarse, (gw * step, gh * step), interpolation=cv2.INTER_LINEAR)
-        fields = np.asarray(fine, np.float32)[:roi_h, :roi_w]
-        map_x = np.ascontiguousarray(fields[..., 0])
-        map_y = np.ascontiguousarray(fields[..., 1])
-        gain = fields[..., 2]
-        spec255 = fields[..., 3]
+        fields = _upsample_fields(fields, (gw * step, gh * step), (roi_w, roi_h))
+    map_x, map_y, gain, spec255 = fields
     colour = np.asarray(
         cv2.remap(look.albedo, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT),
         np.float32,
