@@ -400,18 +400,15 @@ def buried_pieces(
     return below
 
 
-def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
-    """Darken ``img`` (in place) where the instrument shadows the tissue and platform."""
+def _shaft_shadow(pose: ToolPose) -> list[tuple[F64, int]]:
+    """The shaft's shadow on the plane z = 0: pieces along it, each wider (penumbra) and
+    fainter than the one below; (corners (4, 3), darkness 0-255) per piece."""
     shape = pose.shape
-    scale = 4 if view.width >= 480 else (2 if view.width >= 240 else 1)
-    sw, sh = -(-view.width // scale), -(-view.height // scale)
     lamp_z = float(LAMP_POSITION_M[2])
-    # The shaft: pieces along it, each wider (penumbra) and fainter than the one below.
     top = 0.6 * lamp_z
     length = SHAFT_LENGTH_M
     if pose.shaft_dir[2] > 1e-6:
         length = min(length, max(0.0, (top - pose.wrist[2]) / pose.shaft_dir[2]))
-    polys: list[tuple[F64, int]] = []
     stations = pose.wrist + np.outer(np.linspace(0.0, length, 7), pose.shaft_dir)
     cast = _on_plane(stations)
     along = cast[-1] - cast[0]
@@ -425,11 +422,18 @@ def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
     w0, w1 = perp * half_w[:-1, None], perp * half_w[1:, None]
     quads = np.stack([cast[:-1] - w0, cast[1:] - w1, cast[1:] + w1, cast[:-1] + w0], axis=1)
     dark = darkness.tolist()
-    for k in range(len(stations) - 1):
-        polys.append((quads[k], round(255 * 0.5 * (dark[k] + dark[k + 1]))))
+    return [
+        (quads[k], round(255 * 0.5 * (dark[k] + dark[k + 1]))) for k in range(len(stations) - 1)
+    ]
+
+
+def _shadow_polygons(pose: ToolPose) -> list[tuple[F64, int]]:
+    """The whole instrument's shadow on the plane z = 0 as polygons (corners (k, 3), darkness
+    0-255): the shaft's pieces, the wrist and each jaw piece."""
+    polys = _shaft_shadow(pose)
     wrist_dir = _unit(pose.wrist - pose.pivot)
     wrist_perp = _unit(_cross(wrist_dir, LAMP_POSITION_M - pose.pivot))
-    r = shape.clevis_radius_m
+    r = pose.shape.clevis_radius_m
     wrist_box = np.stack(
         [pose.pivot + wrist_perp * r, pose.pivot - wrist_perp * r,
          pose.wrist + wrist_perp * r, pose.wrist - wrist_perp * r]
@@ -437,7 +441,13 @@ def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
     polys.append((_on_plane(wrist_box), 255))
     for box in _on_plane(pose.jaw_corners):
         polys.append((box, 255))
+    return polys
 
+
+def _shadow_mask(view: PinholeView, polys: list[tuple[F64, int]], scale: int) -> U8 | None:
+    """The polygons filled into a mask ``scale`` times smaller than the image (darkness
+    0-255), or None when none of them is in view."""
+    sw, sh = -(-view.width // scale), -(-view.height // scale)
     mask = np.zeros((sh, sw), np.uint8)
     drawn = False
     # Project every polygon's points at once; then fill them one by one.
@@ -459,7 +469,14 @@ def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
         hull = cv2.convexHull(fixed[start:end])
         cv2.fillConvexPoly(mask, hull, value, cv2.LINE_AA, _SHIFT)
         drawn = True
-    if not drawn:
+    return mask if drawn else None
+
+
+def draw_shadow(img: U8, view: PinholeView, pose: ToolPose) -> None:
+    """Darken ``img`` (in place) where the instrument shadows the tissue and platform."""
+    scale = 4 if view.width >= 480 else (2 if view.width >= 240 else 1)
+    mask = _shadow_mask(view, _shadow_polygons(pose), scale)
+    if mask is None:
         return
     px_per_m = view.focal_px / math.sqrt(float(view.position_m @ view.position_m)) / scale
     soft = np.asarray(cv2.GaussianBlur(mask, (0, 0), max(0.4, 0.0012 * px_per_m)), np.uint8)
