@@ -94,14 +94,7 @@ def simulate_clip(
     ``image_size`` is (width, height) in pixels. Deterministic: the same arguments give
     identical arrays; different seeds or clip names give different clips.
     """
-    if not np.isfinite(clip_seconds) or clip_seconds < MIN_CLIP_SECONDS:
-        raise SimulationError(
-            f"clip {clip.name}: clip_seconds must be at least {MIN_CLIP_SECONDS}, "
-            f"got {clip_seconds}"
-        )
-    width, height = (int(v) for v in image_size)
-    if width <= 0 or height <= 0:
-        raise SimulationError(f"clip {clip.name}: image_size must be positive, got {image_size}")
+    width, height = _checked_size(clip, clip_seconds, image_size)
     name = clip.name
 
     layout = rig_layout(clip.configuration)
@@ -151,27 +144,14 @@ def simulate_clip(
 
     clock_rng = rng_for(seed, name, "clocks")
     clocks = clk.draw_clocks(clock_rng, FORCE_RATE_HZ)
-    start_rng = rng_for(seed, name, "start_time")
-    start_ns = (_START_EPOCH_S + int(start_rng.integers(0, _YEAR_S))) * 1_000_000_000 + int(
-        start_rng.integers(0, 1_000_000_000)
-    )
-
-    # Force sensor.
-    seq, t_force = clk.ticks(clocks.force_sensor, FORCE_RATE_HZ, clip_seconds)
-    reading = sensor_mod.measure(
+    start_ns = _start_time_ns(seed, name)
+    force = _force_stream(
         rng_for(seed, name, "sensor"),
-        t_force,
-        _interp(grid, true_force, t_force),
-        _interp(grid, true_torque, t_force),
-    )
-    force = ForceStream(
-        t_s=t_force,
-        host_receive_ns=_ns(start_ns, clocks.force_sensor.receive_times(clock_rng, t_force)),
-        device_time_s=seq / FORCE_RATE_HZ,
-        ft_sequence=seq.astype(np.int64),
-        force_n=reading.force_n,
-        torque_nm=reading.torque_nm,
-        status=np.zeros(seq.shape[0], dtype=np.int64),
+        clocks.force_sensor,
+        clock_rng,
+        clip_seconds,
+        start_ns,
+        contact_truth,
     )
 
     # PSM.
@@ -267,6 +247,57 @@ def simulate_clip(
         camera=camera_stream,
         scene=scene,
         render=render,
+    )
+
+
+def _checked_size(
+    clip: ClipName, clip_seconds: float, image_size: tuple[int, int]
+) -> tuple[int, int]:
+    """``image_size`` as (width, height) ints, once the clip's length and size are valid."""
+    if not np.isfinite(clip_seconds) or clip_seconds < MIN_CLIP_SECONDS:
+        raise SimulationError(
+            f"clip {clip.name}: clip_seconds must be at least {MIN_CLIP_SECONDS}, "
+            f"got {clip_seconds}"
+        )
+    width, height = (int(v) for v in image_size)
+    if width <= 0 or height <= 0:
+        raise SimulationError(f"clip {clip.name}: image_size must be positive, got {image_size}")
+    return width, height
+
+
+def _start_time_ns(seed: int, name: str) -> int:
+    """The session's start (ns since the Unix epoch): a random instant within a year."""
+    start_rng = rng_for(seed, name, "start_time")
+    return (_START_EPOCH_S + int(start_rng.integers(0, _YEAR_S))) * 1_000_000_000 + int(
+        start_rng.integers(0, 1_000_000_000)
+    )
+
+
+def _force_stream(
+    rng: np.random.Generator,
+    clock: clk.DeviceClock,
+    clock_rng: np.random.Generator,
+    clip_seconds: float,
+    start_ns: int,
+    truth: ContactTruth,
+) -> ForceStream:
+    """What the force sensor reports: the contact wrench ``truth`` (sensor frame, on the
+    physics grid) measured at its own ticks, stamped on receipt by the host."""
+    seq, t_force = clk.ticks(clock, FORCE_RATE_HZ, clip_seconds)
+    reading = sensor_mod.measure(
+        rng,
+        t_force,
+        _interp(truth.t_s, truth.force_n, t_force),
+        _interp(truth.t_s, truth.torque_nm, t_force),
+    )
+    return ForceStream(
+        t_s=t_force,
+        host_receive_ns=_ns(start_ns, clock.receive_times(clock_rng, t_force)),
+        device_time_s=seq / FORCE_RATE_HZ,
+        ft_sequence=seq.astype(np.int64),
+        force_n=reading.force_n,
+        torque_nm=reading.torque_nm,
+        status=np.zeros(seq.shape[0], dtype=np.int64),
     )
 
 
