@@ -270,19 +270,11 @@ class AlignedClip:
     fps: float
 
 
-def align_clip(
-    arrays: SessionArrays,
-    info: SessionInfo,
-    params: CurationParameters,
-    camera_latency_s: float | None = None,
-) -> AlignedClip:
-    """Fit the clocks, then resample every stream at the camera frames' host instants.
-
-    Each device's known constant latency (``SessionInfo.latency_s``, e.g. the camera's exposure
-    and read-out before transfer, measured once per rig) is subtracted from its mapped times:
-    no receive-time fit can tell a constant delay from a clock offset. ``camera_latency_s``
-    overrides the session's value for the camera.
-    """
+def _device_fits(
+    arrays: SessionArrays, info: SessionInfo, camera_latency_s: float | None
+) -> tuple[dict[str, ClockFit | None], dict[str, float]]:
+    """Each device's clock fit (None: it sends no device times), less its constant latency,
+    and that latency (s) per device."""
     start_ns = info.start_time_ns
     cam = arrays.camera
     latency = {d: float(info.latency_s.get(d, 0.0)) for d in ("force_sensor", "psm", "camera")}
@@ -298,19 +290,50 @@ def align_clip(
         "camera": _fit_device("camera", cam.device_time_s, cam.log_time_ns, start_ns),
     }
     fits = {d: None if f is None else f.shifted(-latency[d]) for d, f in raw_fits.items()}
-    cam_fit = fits["camera"]
-    if cam_fit is not None:
-        frame_t = cam_fit.to_host_s(cam.device_time_s)
-        # A frame without a device time is placed by its receive time.
-        receive_t = _receive_s(cam.log_time_ns, start_ns) - latency["camera"]
-        frame_t = np.where(np.isfinite(frame_t), frame_t, receive_t)
-    else:
-        frame_t = _receive_s(cam.log_time_ns, start_ns) - latency["camera"]
-    fps = 1.0 / median_period_s(np.sort(frame_t)) if frame_t.size > 1 else 30.0
-    method = Method(params.method)
-    cutoff = params.cutoff_hz if params.cutoff_hz is not None else default_cutoff_hz(fps)
+    return fits, latency
+
+
+def _frame_times(
+    arrays: SessionArrays, cam_fit: ClockFit | None, latency_s: float, start_ns: int
+) -> F64:
+    """The camera frames' host instants (s since the session start): mapped device times, a
+    frame without one placed by its receive time less the camera's latency."""
+    cam = arrays.camera
+    receive_t = _receive_s(cam.log_time_ns, start_ns) - latency_s
+    if cam_fit is None:
+        return receive_t
+    frame_t = cam_fit.to_host_s(cam.device_time_s)
+    out: F64 = np.where(np.isfinite(frame_t), frame_t, receive_t)
+    return out
+
+
+def _refined_force_fit(
+    arrays: SessionArrays, force_fit: ClockFit, psm_fit: ClockFit | None, start_ns: int
+) -> tuple[ClockFit, dict[str, float]]:
+    """The force sensor's fit moved by the cross-correlation of its force with the dVRK's
+    wrench estimate (not moved where they correlate too little), and what was found."""
+    f, pw = arrays.force, arrays.psm_wrench
+    ft = _times(force_fit, f.device_time_s, f.log_time_ns, start_ns).host_s
+    pt = _times(psm_fit, pw.device_time_s, pw.log_time_ns, start_ns).host_s
+    fok, pok = np.isfinite(ft), np.isfinite(pt)
+    shift, corr = refine_offset_s(ft[fok], f.force_n[fok], pt[pok], pw.force_n[pok])
+    if corr < MIN_REFINE_CORRELATION:
+        shift = 0.0  # the robot's estimate does not follow the sensor well enough to trust
+    refined = force_fit.shifted(shift)
+    return refined, {**refined.summary(), "refined_shift_s": shift, "refine_correlation": corr}
+
+
+@dataclass(frozen=True)
+class _FrameReader:
+    """Reads streams at the camera frames' host instants ``frame_t`` (s since ``start_ns``)."""
+
+    start_ns: int
+    frame_t: F64
+    method: Method
+    cutoff_hz: float | None
 
     def at(
+        self,
         fit: ClockFit | None,
         arr_times: tuple[F64, I64],
         values: F64,
@@ -318,55 +341,46 @@ def align_clip(
         *,
         quaternion: bool = False,
     ) -> Resampled:
-        t = _times(fit, arr_times[0], arr_times[1], start_ns).host_s
+        """``values`` (device times, receive times) read at the frames, leaving out samples
+        that are invalid or not finite (a field the source never sends reads as zero)."""
+        t = _times(fit, arr_times[0], arr_times[1], self.start_ns).host_s
         v = np.array(values, dtype=np.float64).reshape(t.size, -1)
         v[:, ~np.any(np.isfinite(v), axis=0)] = 0.0  # a field the source never sends
         keep = np.all(np.isfinite(v), axis=1) & np.isfinite(t)
         if valid is not None:
             keep &= valid
         return resample(
-            t[keep], v[keep], frame_t, method=method, cutoff_hz=cutoff, quaternion=quaternion
+            t[keep],
+            v[keep],
+            self.frame_t,
+            method=self.method,
+            cutoff_hz=self.cutoff_hz,
+            quaternion=quaternion,
         )
 
-    force_fit = fits["force_sensor"]
-    psm_fit = fits["psm"]
-    summary = {
-        d: {**(f.summary() if f is not None else {}), "latency_s": latency[d]}
-        for d, f in fits.items()
-    }
-    f, pw = arrays.force, arrays.psm_wrench
-    if params.refine_force_offset and force_fit is not None:
-        ft = _times(force_fit, f.device_time_s, f.log_time_ns, start_ns).host_s
-        pt = _times(psm_fit, pw.device_time_s, pw.log_time_ns, start_ns).host_s
-        fok, pok = np.isfinite(ft), np.isfinite(pt)
-        shift, corr = refine_offset_s(ft[fok], f.force_n[fok], pt[pok], pw.force_n[pok])
-        if corr < MIN_REFINE_CORRELATION:
-            shift = 0.0  # the robot's estimate does not follow the sensor well enough to trust
-        force_fit = force_fit.shifted(shift)
-        summary["force_sensor"] = {
-            **summary["force_sensor"],
-            **force_fit.summary(),
-            "refined_shift_s": shift,
-            "refine_correlation": corr,
-        }
-
-    sensor_ok = (f.status < 0) | ((f.status & RDT_STATUS_ERROR_BIT) == 0)  # -1: no status word
-    force = at(force_fit, (f.device_time_s, f.log_time_ns), f.force_n, sensor_ok)
-    torque = at(force_fit, (f.device_time_s, f.log_time_ns), f.torque_nm, sensor_ok)
-
-    def joints(js: JointArrays, topic: str) -> tuple[Resampled, Resampled, Resampled]:
+    def joints(
+        self, fit: ClockFit | None, js: JointArrays, topic: str
+    ) -> tuple[Resampled, Resampled, Resampled]:
+        """One joint-state topic's position, velocity and effort read at the frames."""
         tt = (js.device_time_s, js.log_time_ns)
         width = JOINT_COUNTS[topic]
         return (
-            at(psm_fit, tt, _width(js.position, width), js.valid),
-            at(psm_fit, tt, _width(js.velocity, width), js.valid),
-            at(psm_fit, tt, _width(js.effort, width), js.valid),
+            self.at(fit, tt, _width(js.position, width), js.valid),
+            self.at(fit, tt, _width(js.velocity, width), js.valid),
+            self.at(fit, tt, _width(js.effort, width), js.valid),
         )
 
-    mq, mv, me = joints(arrays.measured_js, topics.PSM_MEASURED_JS)
-    sq, _sv, se = joints(arrays.setpoint_js, topics.PSM_SETPOINT_JS)
-    jq, jv, je = joints(arrays.jaw_measured_js, topics.JAW_MEASURED_JS)
-    jsq, _jsv, jse = joints(arrays.jaw_setpoint_js, topics.JAW_SETPOINT_JS)
+
+def _read_psm(
+    reader: _FrameReader, psm_fit: ClockFit | None, arrays: SessionArrays, clip: str
+) -> tuple[npt.NDArray[np.float32], Resampled, list[Resampled]]:
+    """The dVRK's streams at the frames: the state vector, the Jacobian, and every stream read
+    (for the quality flags)."""
+    at = reader.at
+    mq, mv, me = reader.joints(psm_fit, arrays.measured_js, topics.PSM_MEASURED_JS)
+    sq, _sv, se = reader.joints(psm_fit, arrays.setpoint_js, topics.PSM_SETPOINT_JS)
+    jq, jv, je = reader.joints(psm_fit, arrays.jaw_measured_js, topics.JAW_MEASURED_JS)
+    jsq, _jsv, jse = reader.joints(psm_fit, arrays.jaw_setpoint_js, topics.JAW_SETPOINT_JS)
     pose = arrays.pose
     ptimes = (pose.device_time_s, pose.log_time_ns)
     pos = at(psm_fit, ptimes, pose.position_m, pose.valid)
@@ -375,12 +389,12 @@ def align_clip(
     ttimes = (tw.device_time_s, tw.log_time_ns)
     lin = at(psm_fit, ttimes, tw.linear_mps, tw.valid)
     ang = at(psm_fit, ttimes, tw.angular_radps, tw.valid)
+    pw = arrays.psm_wrench
     wtimes = (pw.device_time_s, pw.log_time_ns)
     psm_f = at(psm_fit, wtimes, pw.force_n)
     psm_t = at(psm_fit, wtimes, pw.torque_nm)
     jac = arrays.jacobian
     jacobian = at(psm_fit, (jac.device_time_s, jac.log_time_ns), jac.data, jac.valid)
-
     state = assemble_state(
         {
             "position": pos.values,
@@ -395,34 +409,60 @@ def align_clip(
             "psm_force": psm_f.values,
             "psm_torque": psm_t.values,
         },
-        clip=info.clip.name,
+        clip=clip,
     )
-    psm_parts = [
-        mq,
-        mv,
-        me,
-        sq,
-        se,
-        jq,
-        jv,
-        je,
-        jsq,
-        jse,
-        pos,
-        quat,
-        lin,
-        ang,
-        psm_f,
-        psm_t,
-        jacobian,
-    ]
-    flags = np.zeros(frame_t.size, dtype=np.int32)
+    parts = [mq, mv, me, sq, se, jq, jv, je, jsq, jse, pos, quat, lin, ang, psm_f, psm_t]
+    return state, jacobian, [*parts, jacobian]
+
+
+def _quality_flags(
+    arrays: SessionArrays, force: Resampled, torque: Resampled, psm_parts: list[Resampled]
+) -> npt.NDArray[np.int32]:
+    """Contract 4's flags per frame: force or dVRK gaps and uncovered frames, camera drops."""
+    cam = arrays.camera
+    flags = np.zeros(force.values.shape[0], dtype=np.int32)
     flags[force.gap | torque.gap] |= QualityFlag.FORCE_GAP
     flags[force.uncovered | torque.uncovered] |= QualityFlag.FORCE_UNCOVERED
     flags[np.logical_or.reduce([p.gap for p in psm_parts])] |= QualityFlag.PSM_GAP
     flags[np.logical_or.reduce([p.uncovered for p in psm_parts])] |= QualityFlag.PSM_UNCOVERED
     jumps = np.concatenate([[False], np.diff(cam.frame_index) > 1])
     flags[(cam.dropped_before > 0) | jumps] |= QualityFlag.CAMERA_DROP
+    return flags
+
+
+def align_clip(
+    arrays: SessionArrays,
+    info: SessionInfo,
+    params: CurationParameters,
+    camera_latency_s: float | None = None,
+) -> AlignedClip:
+    """Fit the clocks, then resample every stream at the camera frames' host instants.
+
+    Each device's known constant latency (``SessionInfo.latency_s``, e.g. the camera's exposure
+    and read-out before transfer, measured once per rig) is subtracted from its mapped times:
+    no receive-time fit can tell a constant delay from a clock offset. ``camera_latency_s``
+    overrides the session's value for the camera.
+    """
+    start_ns = info.start_time_ns
+    fits, latency = _device_fits(arrays, info, camera_latency_s)
+    frame_t = _frame_times(arrays, fits["camera"], latency["camera"], start_ns)
+    fps = 1.0 / median_period_s(np.sort(frame_t)) if frame_t.size > 1 else 30.0
+    cutoff = params.cutoff_hz if params.cutoff_hz is not None else default_cutoff_hz(fps)
+    reader = _FrameReader(start_ns, frame_t, Method(params.method), cutoff)
+    force_fit = fits["force_sensor"]
+    psm_fit = fits["psm"]
+    summary = {
+        d: {**(f.summary() if f is not None else {}), "latency_s": latency[d]}
+        for d, f in fits.items()
+    }
+    if params.refine_force_offset and force_fit is not None:
+        force_fit, refined = _refined_force_fit(arrays, force_fit, psm_fit, start_ns)
+        summary["force_sensor"] = {**summary["force_sensor"], **refined}
+    f = arrays.force
+    sensor_ok = (f.status < 0) | ((f.status & RDT_STATUS_ERROR_BIT) == 0)  # -1: no status word
+    force = reader.at(force_fit, (f.device_time_s, f.log_time_ns), f.force_n, sensor_ok)
+    torque = reader.at(force_fit, (f.device_time_s, f.log_time_ns), f.torque_nm, sensor_ok)
+    state, jacobian, psm_parts = _read_psm(reader, psm_fit, arrays, info.clip.name)
     jac_values = jacobian.values.reshape(-1, 6, 6)
     return AlignedClip(
         frame_host_s=frame_t,
@@ -430,7 +470,7 @@ def align_clip(
         force=np.nan_to_num(force.values).astype(np.float32),
         torque=np.nan_to_num(torque.values).astype(np.float32),
         jacobian=np.nan_to_num(flatten_jacobian(jac_values)),
-        flags=flags,
+        flags=_quality_flags(arrays, force, torque, psm_parts),
         clock_fit=summary,
         fps=float(fps),
     )
