@@ -87,9 +87,10 @@ def test_a_card_that_cannot_be_written_names_the_file(
     built: tuple[Path, Path, DatasetInfo], tmp_path: Path
 ) -> None:
     _manifest, _out, info = built
-    missing = tmp_path / "no-such-folder"
-    with pytest.raises(CardError, match=r"no-such-folder/README\.md"):
-        write_dataset_card(missing, info)
+    not_a_folder = tmp_path / "a-file"
+    not_a_folder.write_bytes(b"")
+    with pytest.raises(CardError, match=r"a-file/README\.md"):
+        write_dataset_card(not_a_folder, info)
 
 
 def test_verify_accepts_the_card(built: tuple[Path, Path, DatasetInfo]) -> None:
