@@ -48,6 +48,9 @@ class DemoParams:
     v: TrainBudget
     vs: TrainBudget
     rnn: TrainBudget
+    s_seeds: int
+    """S runs with seeds 0, 1, … (the first is Table I's S): their range is the run-to-run
+    spread the findings are judged against; 1 measures no spread."""
     loop_iterations: int
     """Timed iterations per model of the loop-rate benchmark (same backbone and input size)."""
     loader_workers: int
@@ -72,9 +75,14 @@ class DemoParams:
 #   validates on every val row per epoch (the RNN: rows x seq_len images, its slowest part), and
 #   `acq score` runs every test row through every model: so the image networks get 10-900 steps
 #   in 1-6 epochs and the RNN a short sequence; S is cheap (an epoch in about 1 s) and gets
-#   hundreds of steps. At the default sizes S reaches its best validation epoch within 1500
-#   steps and the image networks within 900, and more data (longer clips) helps more than more
-#   steps.
+#   hundreds of steps. At the default sizes S reaches its best validation epoch within its
+#   first few epochs (66 steps each; the learning rate is constant, so a shorter budget keeps the
+#   same best epoch) and the image networks within 900 steps, and more data (longer clips)
+#   helps more than more steps.
+# - S is trained 2 + s_seeds - 1 more times for the findings (the two ablations, the extra
+#   seeds): each S run costs about 12 s of start-up plus 40 ms per step on a quiet machine, so
+#   the default's 600 steps (about 9 epochs; it was 1500) keep its five S runs near 3 min, where
+#   one run of 1500 steps took 72 s.
 # - torch_threads=1: two torch threads make small-batch work several times slower than one
 #   whenever another process holds a core (same minute, load 2-5: `acq score` of the quick demo
 #   24.5 s vs 4.6 s; `acq bench loop-rate` 456 ms vs 2.3 ms per V+S iteration), so the CPU modes
@@ -100,6 +108,7 @@ MODES: dict[Mode, DemoParams] = {
         v=TrainBudget(max_steps=10, epochs=1, batch_size=16),
         vs=TrainBudget(max_steps=10, epochs=1, batch_size=16),
         rnn=TrainBudget(max_steps=5, epochs=1, batch_size=4),
+        s_seeds=2,
         loop_iterations=50,
         loader_workers=0,
         torch_threads=1,
@@ -117,10 +126,11 @@ MODES: dict[Mode, DemoParams] = {
         backbone="resnet18",
         backbone_width=32,
         seq_len=3,
-        s=TrainBudget(max_steps=1500, epochs=80, batch_size=128),
+        s=TrainBudget(max_steps=600, epochs=80, batch_size=128),
         v=TrainBudget(max_steps=900, epochs=6, batch_size=32),
         vs=TrainBudget(max_steps=900, epochs=6, batch_size=32),
         rnn=TrainBudget(max_steps=40, epochs=1, batch_size=4),
+        s_seeds=3,
         loop_iterations=200,
         loader_workers=0,
         torch_threads=1,
@@ -142,6 +152,7 @@ MODES: dict[Mode, DemoParams] = {
         v=TrainBudget(max_steps=None, epochs=100, batch_size=None),
         vs=TrainBudget(max_steps=None, epochs=100, batch_size=None),
         rnn=TrainBudget(max_steps=None, epochs=100, batch_size=None),
+        s_seeds=3,
         loop_iterations=1000,
         loader_workers=4,
         torch_threads=None,

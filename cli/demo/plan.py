@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from cli.demo.findings import S_NO_FORCE, S_NO_KINEMATICS
 from cli.demo.modes import MODEL_TITLES, MODELS, DemoParams
 from schemas.split_rules import split_preset
 
@@ -23,6 +24,7 @@ LIVE_DIR = "sessions-live"
 SESSIONS_DIR = "sessions"
 MANIFEST_FILE = "manifest.json"
 DATASET_DIR = "dataset"
+DATASET_REPORT_FILE = "dataset-report.html"
 RUNS_DIR = "runs"
 SCORE_DIR = "score"
 LOOPRATE_FILE = "looprate.json"
@@ -70,9 +72,52 @@ class StepResult:
     log: Path | None = None
 
 
-def _train_args(model: str, p: DemoParams, device: str) -> tuple[str, ...]:
+@dataclass(frozen=True)
+class TrainRun:
+    """One ``acq train`` of the demo: a Table I model, S with an ablation, or S with a seed."""
+
+    name: str
+    """Its folder in ``runs/`` and its step's suffix (``vs``, ``s-noforce``, ``s-seed1``)."""
+    model: str
+    title: str
+    """Its Table I row (``acq score`` labels an ablation the same way)."""
+    ablate: str | None = None
+    """``acq train --ablate`` group: ``kinematic`` or ``force``."""
+    seed: int = 0
+
+    @property
+    def run_dir(self) -> str:
+        """The run folder, relative to the demo folder."""
+        return f"{RUNS_DIR}/{self.name}"
+
+
+#: The study's ablation of S: (``--ablate`` group, run name, Table I row).
+ABLATIONS: tuple[tuple[str, str, str], ...] = (
+    ("kinematic", "s-nokin", S_NO_KINEMATICS),
+    ("force", "s-noforce", S_NO_FORCE),
+)
+
+
+def train_runs(p: DemoParams) -> list[TrainRun]:
+    """Every network the demo trains, in Table I's order: the four models, S without each
+    feature group, then S with seeds 1 … ``p.s_seeds - 1`` (seed 0 is the first S)."""
+    runs = [TrainRun(m, m, MODEL_TITLES[m]) for m in MODELS]
+    runs += [TrainRun(name, "s", title, ablate=group) for group, name, title in ABLATIONS]
+    runs += [
+        TrainRun(f"s-seed{k}", "s", f"{MODEL_TITLES['s']} (seed {k})", seed=k)
+        for k in range(1, p.s_seeds)
+    ]
+    return runs
+
+
+def _train_args(run: TrainRun, p: DemoParams, device: str) -> tuple[str, ...]:
+    model = run.model
     b = p.budget(model)
-    args = ["train", "--dataset", DATASET_DIR, "--model", model, "--out", f"{RUNS_DIR}/{model}"]
+    args = ["train", "--dataset", DATASET_DIR, "--model", model, "--out", run.run_dir]
+    if run.ablate is not None:
+        args += ["--ablate", run.ablate]
+    if run.seed != 0:
+        args += ["--seed", str(run.seed)]
     if b.epochs is not None:
         args += ["--epochs", str(b.epochs)]
     if b.max_steps is not None:
@@ -98,8 +143,10 @@ def plan_steps(p: DemoParams, device: str, workers: int) -> list[Step]:
     """The demo's steps in order, for mode ``p`` on ``device`` with ``workers`` processes.
 
     ``record`` (drivers and fakes on loopback), ``simulate`` (the preset's clips), ``manifest``,
-    ``curate``, ``verify``, ``train-{s,v,vs,rnn}``, ``score`` (Table I, the physics baseline,
-    plots) and ``looprate`` (the online loop rate of V+S against the RNN).
+    ``curate``, ``verify``, ``dataset-report`` (the curator's HTML page), ``train-RUN`` for each
+    of :func:`train_runs` (``train-s`` … ``train-rnn``, the ablations ``train-s-nokin`` and
+    ``train-s-noforce``, the seeds ``train-s-seed1`` …), ``score`` (Table I with every run, the
+    physics baseline, plots) and ``looprate`` (the online loop rate of V+S against the RNN).
     """
     frame_w, frame_h = p.sim_size.split("x")
     torch_env = () if p.torch_threads is None else (("OMP_NUM_THREADS", str(p.torch_threads)),)
@@ -142,29 +189,37 @@ def plan_steps(p: DemoParams, device: str, workers: int) -> list[Step]:
             needs=("manifest",),
         ),
         Step("verify", "verify the shards", _argv(f"verify {DATASET_DIR}"), needs=("curate",)),
+        Step(
+            "dataset-report",
+            "dataset report page",
+            _argv(f"report {DATASET_DIR} --sessions {SESSIONS_DIR} --out {DATASET_REPORT_FILE}"),
+            outputs=(DATASET_REPORT_FILE,),
+            needs=("curate",),
+        ),
     ]
-    for m in MODELS:
+    runs = train_runs(p)
+    for run in runs:
         steps.append(
             Step(
-                f"train-{m}",
-                f"train {MODEL_TITLES[m]}",
-                _train_args(m, p, device),
-                outputs=(f"{RUNS_DIR}/{m}",),
+                f"train-{run.name}",
+                f"train {run.title}",
+                _train_args(run, p, device),
+                outputs=(run.run_dir,),
                 needs=("curate",),
                 env=torch_env,
             )
         )
-    runs = " ".join(f"{RUNS_DIR}/{m}" for m in MODELS)
+    run_dirs = " ".join(run.run_dir for run in runs)
     steps.append(
         Step(
             "score",
             "score (Table I, physics baseline, plots)",
             _argv(
-                f"score --dataset {DATASET_DIR} {runs} --physics --device {device}"
+                f"score --dataset {DATASET_DIR} {run_dirs} --physics --device {device}"
                 f" --out {SCORE_DIR}"
             ),
             outputs=(SCORE_DIR,),
-            needs=("curate", *(f"train-{m}" for m in MODELS)),
+            needs=("curate", *(f"train-{run.name}" for run in runs)),
             env=torch_env,
         )
     )

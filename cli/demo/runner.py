@@ -23,6 +23,7 @@ from typing import Any, Protocol
 from cli.demo.errors import DemoError, StepFailedError
 from cli.demo.modes import DemoParams
 from cli.demo.plan import (
+    DATASET_REPORT_FILE,
     DONE_DIR,
     LOGS_DIR,
     LOOPRATE_FILE,
@@ -242,6 +243,7 @@ def run_demo(
     scores = _read_json(out_dir / SCORE_DIR / "scores.json")
     looprate = _read_json(out_dir / LOOPRATE_FILE)
     plots = sorted((out_dir / SCORE_DIR).glob("*.png")) if (out_dir / SCORE_DIR).is_dir() else []
+    dataset_page = out_dir / DATASET_REPORT_FILE
     result = DemoResult(
         out_dir=out_dir,
         params=params,
@@ -252,6 +254,7 @@ def run_demo(
         scores=scores,
         looprate=looprate,
         plots=plots,
+        dataset_report=dataset_page if dataset_page.is_file() else None,
     )
     result.report.write_text(render_report(result), encoding="utf-8")
     return result
