@@ -76,8 +76,8 @@ def titled_rows(
 
     ``acq score`` writes one row per run directory in the order of its ``runs`` list (then the
     physics baseline and the dVRK's estimate), so row ``i`` is run ``runs[i]``: such a row takes
-    that run's title (``S (seed 1)``, where ``acq score`` repeats ``S``), provided its label
-    names the same model. Any other row keeps its label.
+    that run's title (``S (seed 1)``, where ``acq score`` repeats ``S``), provided its label is
+    the one ``acq score`` gives that run. Any other row keeps its label.
     """
     columns = [str(c) for c in scores.get("columns", [])]
     by_dir = {PurePosixPath(r.run_dir): r for r in runs}
@@ -87,10 +87,17 @@ def titled_rows(
     for i, model in enumerate(m for m in scores.get("models", []) if isinstance(m, dict)):
         label = str(model.get("label", "?"))
         run = run_of[i] if i < len(run_of) else None
-        if run is not None and label.split(" ", maxsplit=1)[0] != MODEL_TITLES[run.model]:
+        if run is not None and not _labels_run(label, run):
             run = None
         out.append((run.title if run is not None else label, run, _cells(model, columns)))
     return out
+
+
+def _labels_run(label: str, run: TrainRun) -> bool:
+    """``label`` is what ``acq score`` calls ``run``'s row: its model's title, with the
+    ablation if any (``S (no force)``), and a ``#k`` suffix where a label repeats."""
+    expected = run.title if run.seed == 0 else MODEL_TITLES[run.model]
+    return label.split(" #", maxsplit=1)[0] == expected
 
 
 def _is_seed(run: TrainRun | None) -> bool:

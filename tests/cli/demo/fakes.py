@@ -46,6 +46,8 @@ class FakeRunner:
                 (target / "rmse_bars.png").write_bytes(b"\x89PNG")
             elif rel == demo.LOOPRATE_FILE:
                 target.write_text(json.dumps(LOOPRATE), encoding="utf-8")
+            elif rel == demo.DATASET_REPORT_FILE:
+                target.write_text("<!doctype html><title>dataset</title>\n", encoding="utf-8")
             elif rel.endswith(".json"):
                 target.write_text("{}", encoding="utf-8")
             else:

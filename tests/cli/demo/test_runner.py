@@ -33,8 +33,9 @@ def test_changed_command_reruns_that_step_and_what_reads_it(tmp_path: Path) -> N
     rerun = FakeRunner()
     demo.run_demo(tmp_path, MODES["quick"], "cpu", runner=rerun, workers=1)  # simulate, curate
     assert rerun.ran == [
-        "simulate", "manifest", "curate", "verify",
-        "train-s", "train-v", "train-vs", "train-rnn", "score",
+        "simulate", "manifest", "curate", "verify", "dataset-report",
+        "train-s", "train-v", "train-vs", "train-rnn", "train-s-nokin", "train-s-noforce",
+        "train-s-seed1", "score",
     ]  # fmt: skip
     assert "record" not in rerun.ran and "looprate" not in rerun.ran
 
