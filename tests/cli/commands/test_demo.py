@@ -44,8 +44,15 @@ def test_quick_demo_end_to_end_then_reused(tmp_path: Path) -> None:
         assert label in text, label
     assert "](score/" in text and ".png)" in text
     assert "V+S / RNN:" in text
+    # Each of the study's seven findings is a checked line; the dataset's page is linked.
+    findings = [ln for ln in text.splitlines() if ln.startswith(("- [x] **(", "- [ ] **("))]
+    assert [ln[9] for ln in findings] == [str(n) for n in range(1, 8)]
+    assert "[dataset-report.html](dataset-report.html)" in text
+    assert (out / demo.DATASET_REPORT_FILE).stat().st_size > 0
+    assert "| S (no force) |" in text and "| S (seed 1) |" in text
     scores = json.loads((out / "score" / "scores.json").read_text(encoding="utf-8"))
-    assert len(scores["models"]) == 6
+    # S V V+S RNN, S without kinematics, without force, S's second seed, physics, dVRK.
+    assert len(scores["models"]) == 9
     assert len(list((out / "sessions").glob("*.mcap"))) == 42
     assert (out / "sessions-live" / f"{demo.LIVE_CLIP}.mcap").stat().st_size > 0
     for name in ("record", "simulate", "curate", "train-rnn", "score", "looprate"):
@@ -56,5 +63,5 @@ def test_quick_demo_end_to_end_then_reused(tmp_path: Path) -> None:
 
     again = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out)], env=WIDE)
     assert again.exit_code == 0, again.output
-    assert "11 step(s) reused" in again.output
+    assert "15 step(s) reused" in again.output
     assert "| score | reused |" in report.read_text(encoding="utf-8")
