@@ -14,7 +14,16 @@ from datetime import UTC, datetime
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from cli.demo.findings import Comparison, Finding, Outcome, Row, ScoreTable, study_findings
+from cli.demo.findings import (
+    Comparison,
+    Finding,
+    Outcome,
+    Row,
+    ScoreTable,
+    column,
+    spread,
+    study_findings,
+)
 from cli.demo.modes import MODEL_TITLES, DemoParams
 from cli.demo.plan import (
     DATASET_REPORT_FILE,
@@ -145,11 +154,9 @@ def seed_rows(
     ]
     if len(seeds) < 2:
         return header, []
-    spread: dict[str, float | None] = {}
-    for c in columns:
-        values = [v for _, cells in seeds if (v := cells.get(c)) is not None]
-        spread[c] = max(values) - min(values) if len(values) >= 2 else None
-    return header, _format_rows([*seeds, ("range (max − min)", spread)], columns)
+    over_seeds = ScoreTable(rows={}, s_seeds=tuple(cells for _, cells in seeds))
+    ranges = {c: spread(over_seeds, column(c)) for c in columns}
+    return header, _format_rows([*seeds, ("range (max − min)", ranges)], columns)
 
 
 def score_table(scores: Mapping[str, Any], runs: Sequence[TrainRun] = ()) -> ScoreTable:
@@ -275,18 +282,18 @@ def _findings_lines(result: DemoResult) -> list[str]:
     if result.scores is None:
         return [*lines, f"(no `{SCORE_DIR}/scores.json`: nothing to check)", ""]
     runs = train_runs(result.params)
-    findings = study_findings(score_table(result.scores, runs), _rates(result.looprate))
-    held = sum(f.outcome is Outcome.HOLDS for f in findings)
+    found = study_findings(score_table(result.scores, runs), _rates(result.looprate))
+    held = sum(f.outcome is Outcome.HOLDS for f in found)
     lines += [
         "Each line is computed from the tables below (RMSE in N; the loop rates in Hz) among "
         "the five estimators S, V, V+S, RNN and physics (the dVRK's own estimate aside). A box "
         "is ticked only where the finding holds by more than the run-to-run spread, which is "
         "the range of S over its seeds (the only network trained more than once here); "
         f"*within spread* means this demo can neither confirm nor refute it. {held} of "
-        f"{len(findings)} hold.",
+        f"{len(found)} hold.",
         "",
     ]
-    for f in findings:
+    for f in found:
         lines += finding_lines(f)
     return [*lines, ""]
 
