@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Literal
 
 #: A Table I row: column key (``C``, ``mean``, ``unseen_material`` …) to RMSE (N) or blank.
 Row = Mapping[str, float | None]
@@ -153,17 +154,27 @@ def _values(table: ScoreTable, stat: Statistic, names: Sequence[str]) -> dict[st
     return out
 
 
+#: What a comparison claims of a row's statistic among the others, and its runner-up's name.
+Rank = Literal["lowest", "highest", "not highest"]
+_RUNNER_UP: dict[Rank, str] = {
+    "lowest": "next best",
+    "highest": "next worst",
+    "not highest": "worst",
+}
+
+
 def extreme(
     table: ScoreTable,
     name: str,
     stat: Statistic,
     label: str,
+    rank: Rank = "lowest",
     *,
-    lowest: bool = True,
     among: Sequence[str] = ESTIMATORS,
     signed: bool = False,
 ) -> Comparison:
-    """``name`` has the lowest (or highest) ``stat`` of ``among``: margin to the runner-up.
+    """``name``'s ``stat`` is the lowest, the highest, or not the highest of ``among``; the
+    margin is to the runner-up (the lowest other, else the highest other).
 
     ``signed`` shows the values with their sign (for a statistic that is a difference)."""
     values = _values(table, stat, among)
@@ -171,38 +182,17 @@ def extreme(
     if missing:
         return Comparison(f"{label}: no value for {', '.join(missing)}", None)
     others = {n: v for n, v in values.items() if n != name}
-    if not others:
+    if name not in values or not others:
         return Comparison(f"{label}: nothing to compare {name} with", None)
-    if lowest:
-        runner = min(others, key=lambda n: others[n])
-        margin = others[runner] - values[name]
-    else:
-        runner = max(others, key=lambda n: others[n])
-        margin = values[name] - others[runner]
-    word = "next best" if lowest else "next worst"
+    pick = min if rank == "lowest" else max
+    runner = pick(others, key=lambda n: others[n])
+    margin = others[runner] - values[name]
+    if rank == "highest":
+        margin = -margin
     return Comparison(
         f"{label}: {name} {_fmt(values[name], signed=signed)}; "
-        f"{word} {runner} {_fmt(others[runner], signed=signed)}",
+        f"{_RUNNER_UP[rank]} {runner} {_fmt(others[runner], signed=signed)}",
         margin,
-        spread(table, stat),
-    )
-
-
-def not_extreme(
-    table: ScoreTable, name: str, stat: Statistic, label: str, among: Sequence[str] = ESTIMATORS
-) -> Comparison:
-    """``name`` does not have the highest ``stat`` of ``among``: margin to the highest other."""
-    values = _values(table, stat, among)
-    missing = [n for n in among if n not in values]
-    if missing:
-        return Comparison(f"{label}: no value for {', '.join(missing)}", None)
-    others = {n: v for n, v in values.items() if n != name}
-    if not others:
-        return Comparison(f"{label}: nothing to compare {name} with", None)
-    worst = max(others, key=lambda n: others[n])
-    return Comparison(
-        f"{label}: {name} {_fmt(values[name])}; worst {worst} {_fmt(others[worst])}",
-        others[worst] - values[name],
         spread(table, stat),
     )
 
@@ -260,7 +250,7 @@ def v_fails_unseen_material(table: ScoreTable) -> Finding:
             V,
             rise(UNSEEN_MATERIAL),
             "rise from the mean over configurations to the unseen material",
-            lowest=False,
+            "highest",
             signed=True,
         ),
         notes=notes,
@@ -284,9 +274,11 @@ def physics_worst_except_unseen_material(table: ScoreTable) -> Finding:
         5,
         "the physics-based model is worst except on the unseen material",
         table,
-        extreme(table, PHYSICS, column(MEAN), COLUMN_NAMES[MEAN], lowest=False),
-        extreme(table, PHYSICS, column(UNSEEN_TOOL), COLUMN_NAMES[UNSEEN_TOOL], lowest=False),
-        not_extreme(table, PHYSICS, column(UNSEEN_MATERIAL), COLUMN_NAMES[UNSEEN_MATERIAL]),
+        extreme(table, PHYSICS, column(MEAN), COLUMN_NAMES[MEAN], "highest"),
+        extreme(table, PHYSICS, column(UNSEEN_TOOL), COLUMN_NAMES[UNSEEN_TOOL], "highest"),
+        extreme(
+            table, PHYSICS, column(UNSEEN_MATERIAL), COLUMN_NAMES[UNSEEN_MATERIAL], "not highest"
+        ),
     )
 
 
