@@ -16,9 +16,9 @@ from cli.app import app
 from dataset.report.dataset_page import build_dataset_page, write_dataset_report
 from dataset.report.html import ReportError
 from dataset.report.session_page import find_gaps, rate_series, write_session_report
-from schemas.dataset import DatasetInfo
+from forcekit_pytest.plugin import ForcekitFiles
+from schemas.dataset import INFO_FILE, DatasetInfo, load_dataset_info
 from tests.dataset import browser
-from tests.dataset import fixtures_four_splits as f4
 
 DATASET_SECTIONS = ["clips", "force", "traces", "frames", "coverage", "alignment", "stats"]
 SESSION_SECTIONS = ["streams", "gaps", "force", "frames"]
@@ -26,9 +26,10 @@ FIXTURE_SESSION = Path(__file__).parents[1] / "fixtures" / "sessions" / "C_M1_T2
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, DatasetInfo]:
-    _manifest, out, info = f4.curate_four_splits(tmp_path_factory.mktemp("report"))
-    return out, info
+def built(forcekit_files: ForcekitFiles) -> tuple[Path, DatasetInfo]:
+    """The plugin's ``forcekit_dataset`` (shared, read-only) and its info."""
+    out = forcekit_files.dataset()
+    return out, load_dataset_info(out / INFO_FILE)
 
 
 @pytest.fixture(scope="module")
