@@ -143,8 +143,8 @@ def test_the_rig_records_a_session_from_its_fakes(forcekit_rig: object, tmp_path
 
 def test_rig_faults_reach_the_recorder(forcekit_rig: object, tmp_path: Path) -> None:
     assert callable(forcekit_rig)
-    rig = forcekit_rig("C_M1_T1_02", device="psm", silence=[(0.3, 0.8)])
-    result = _record(rig, tmp_path / "silent", 1.6)
+    rig = forcekit_rig("C_M1_T1_02", device="psm", silence=[(1.0, 1.0)])
+    result = _record(rig, tmp_path / "silent", 2.6)
     events = "\n".join(result.events)
     assert "psm" in events and "silent" in events
     noisy = forcekit_rig("C_M1_T1_02", garbage_hz=50.0)

@@ -70,9 +70,9 @@ LAB_TEST = textwrap.dedent(
 
 
     def test_rig(forcekit_rig, tmp_path: Path) -> None:
-        rig = forcekit_rig(device="psm", silence=[(0.2, 0.6)])
+        rig = forcekit_rig(device="psm", silence=[(1.0, 1.0)])
         result = record_session(
-            rig.rig_config, clip=rig.clip.clip, out_dir=tmp_path, duration_s=1.2,
+            rig.rig_config, clip=rig.clip.clip, out_dir=tmp_path, duration_s=2.6,
             geometry=rig.clip.geometry, handle_signals=False,
         )
         assert result.path.exists()
