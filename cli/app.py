@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
+from cli import logs
 from cli.commands import (
     bench,
     curate,
@@ -19,6 +22,7 @@ from cli.commands import (
     train,
     verify,
 )
+from cli.errors import fail
 
 app = typer.Typer(
     name="acq",
@@ -27,6 +31,26 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+@app.callback()
+def _options(
+    log_format: Annotated[
+        str | None,
+        typer.Option(
+            "--log-format",
+            metavar="auto|rich|plain|json",
+            help="Progress and logs: live displays (rich), one line per step or few seconds "
+            "(plain) or JSON lines (json); auto: rich on a terminal, else plain. "
+            f"Default: ${logs.ENV_VAR} or auto.",
+        ),
+    ] = None,
+) -> None:
+    try:
+        logs.setup(log_format)
+    except logs.LogFormatError as exc:
+        raise fail(str(exc)) from exc
+
 
 #: In the order ``acq --help`` lists them: the stages of the study, first to last.
 for module in (

@@ -21,6 +21,7 @@ partial epoch is still validated and recorded. On CUDA with ``amp`` the forward 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import random
 import time
@@ -87,6 +88,11 @@ DEFAULTS: dict[ModelKind, tuple[int, int]] = {
 
 #: Fields that must not change when a run is resumed.
 _RESUME_FIXED = ("model", "batch_size", "lr", "l1_weight", "weight_decay", "seed", "ablate")
+
+
+_log = logging.getLogger(__name__)
+#: Within an epoch, at most one progress log line per this many seconds.
+LOG_EVERY_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -254,6 +260,17 @@ def train(
 
     train_loader, train_sampler = _loader(train_ds, config, True, dev)
     val_loader, _ = _loader(val_ds, config, False, dev)
+    _log.info(
+        "training %s on %s: %d train / %d val samples, epochs %d to %d, batch %d, %s",
+        config.model.kind.value,
+        root,
+        len(train_ds),
+        len(val_ds),
+        start_epoch + 1,
+        config.epochs,
+        config.batch_size,
+        dev,
+    )
     last_val = math.nan
     epochs_run = 0
     with _progress(show_progress) as progress:
@@ -269,6 +286,7 @@ def train(
             task = progress.add_task(f"epoch {epoch + 1}/{config.epochs}", total=total, loss="-")
             model.train()
             t0 = time.perf_counter()
+            last_log = t0
             run_loss, seen = 0.0, 0
             for batch in train_loader:
                 image = batch["image"].to(dev, non_blocking=True)
@@ -286,6 +304,18 @@ def train(
                 run_loss += float(loss.detach()) * k
                 seen += k
                 progress.update(task, advance=1, loss=f"{run_loss / seen:.4f}")
+                if time.perf_counter() - last_log >= LOG_EVERY_S:
+                    last_log = time.perf_counter()
+                    _log.info(
+                        "epoch %d/%d: batch %d/%d, loss %.4f, %.1f samples/s",
+                        epoch + 1,
+                        config.epochs,
+                        progress.tasks[task].completed,
+                        total,
+                        run_loss / seen,
+                        seen / (last_log - t0),
+                        extra={"fields": {"event": "batch", "epoch": epoch + 1, "step": step}},
+                    )
                 if config.max_steps is not None and step >= config.max_steps:
                     break
             train_time = time.perf_counter() - t0
@@ -312,6 +342,19 @@ def train(
             }
             with paths.metrics.open("a", encoding="utf-8") as f:
                 f.write(json.dumps(row) + "\n")
+            _log.info(
+                "epoch %d/%d: train loss %.4f, val loss %.4f%s, val RMSE %.3f N, %.1f samples/s, "
+                "%.1f s",
+                epoch + 1,
+                config.epochs,
+                row["train_loss"],
+                val_loss,
+                " (best)" if is_best else "",
+                row["val_rmse_mean_n"],
+                row["train_samples_per_s"],
+                train_time,
+                extra={"fields": {"event": "epoch", **row}},
+            )
             payload: dict[str, Any] = {
                 "format": RUN_FORMAT,
                 "epoch": epoch,

@@ -7,15 +7,8 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
 
+from cli import logs
 from cli.errors import domain_errors, fail
 
 
@@ -96,33 +89,18 @@ def curate(
             max_shard_rows=max_shard_rows,
             max_shard_bytes=max_shard_mb * 1024 * 1024,
         )
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[note]}"),
-            TimeElapsedColumn(),
-            console=console,
-        ) as progress:
-            overall = progress.add_task("curate", total=None, note="")
-            per_clip: dict[str, TaskID] = {}
+        with logs.Progress("curate", "clips") as progress:
 
             def on_event(e: CurationEvent) -> None:
                 if e.kind == "start":
-                    progress.update(overall, total=e.total)
+                    progress.set_total(e.total)
+                    progress.info(f"curating {e.total} clip(s) of {manifest} into {out}")
                 elif e.kind == "frames":
-                    task = per_clip.get(e.clip)
-                    if task is None:
-                        task = per_clip[e.clip] = progress.add_task(e.clip, total=e.total, note="")
-                    progress.update(task, completed=e.done, total=e.total)
+                    progress.part(e.clip, e.done, e.total, "frames")
                 elif e.kind == "clip":
-                    task = per_clip.pop(e.clip, None)
-                    if task is not None:
-                        progress.remove_task(task)
-                    progress.update(overall, advance=1, note=e.clip)
-                    progress.console.print(f"  {e.clip}: {e.detail}")
+                    progress.step(e.clip, detail=e.detail)
                 elif e.kind == "shards":
-                    progress.update(overall, note=f"writing {e.detail} shards")
+                    progress.info(f"writing {e.detail} shards")
 
             info = curate_dataset(
                 manifest,

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from cli import logs
 from cli.errors import domain_errors, fail
 
 
@@ -61,19 +61,15 @@ def simulate(
             size=(width, height),
             encoding=encoding,
         )
-        with Progress(
-            TextColumn("[bold]simulate"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[last]}"),
-            TimeElapsedColumn(),
-            console=console,
-        ) as progress:
-            task = progress.add_task("clips", total=len(jobs), last="")
+        with logs.Progress("simulate", "clips", total=len(jobs)) as progress:
+            progress.info(
+                f"simulating {len(jobs)} clip(s) of {clip_seconds:g} s at {width}x{height} "
+                f"into {out} ({max(1, workers)} worker(s))"
+            )
             results = simulate_sessions(
                 jobs,
                 workers=max(1, workers),
-                on_done=lambda s: progress.update(task, advance=1, last=s.path.name),
+                on_done=lambda s: progress.step(s.path.name, work_s=round(s.total_s, 2)),
             )
     total = sum(r.total_s for r in results)
     simulated = clip_seconds * len(results)

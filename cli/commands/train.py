@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from cli import logs
 from cli.errors import domain_errors, fail
 
 _MODELS = ("s", "v", "vs", "rnn")
@@ -107,7 +108,9 @@ def train(
             workers=workers,
             pretrained=str(pretrained) if pretrained else None,
         )
-        result = run_training(config, resume=resume, force=force, show_progress=not quiet)
+        result = run_training(
+            config, resume=resume, force=force, show_progress=not quiet and logs.live()
+        )
     typer.echo(
         f"{result.run_dir}: {result.epochs_run} epoch(s), {result.steps} steps; "
         f"best epoch {result.best_epoch} val loss {result.best_val_loss:.4f} "
