@@ -13,6 +13,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from cli import logs
 from cli.demo import (
     DemoError,
     DemoResult,
@@ -68,6 +69,45 @@ class _Display:
         if current:
             parts.append(Text(f"  {current[:150]}", style="dim", no_wrap=True, overflow="crop"))
         return Group(*parts)
+
+
+class _Lines:
+    """The demo's progress without a terminal: a line when a step starts, ends or is reused,
+    and the running step's newest output line every few seconds (``cli.logs``)."""
+
+    def __init__(self, progress: logs.Progress) -> None:
+        self.progress = progress
+        self.seen: dict[str, str] = {}
+        self.last_emit = 0.0
+        self.last_line = ""
+
+    def update(self, results: Sequence[StepResult]) -> None:
+        p = self.progress
+        if p.total is None:
+            p.set_total(len(results))
+            p.info(f"{len(results)} steps; each step's output in its logs/STEP.log")
+        for k, r in enumerate(results, 1):
+            name = r.step.name
+            before = self.seen.get(name, "pending")
+            self.seen[name] = r.status
+            if r.status == before:
+                if r.status == "running" and r.last_line != self.last_line:
+                    now = time.monotonic()
+                    if now - self.last_emit >= p.every_s:
+                        self.last_emit, self.last_line = now, r.last_line
+                        wall = now - (r.started or now)
+                        p.info(f"  {name} ({wall:.0f} s): {r.last_line[:200]}", step=name)
+                continue
+            if r.status == "running":
+                self.last_emit = time.monotonic()
+                p.info(f"step {k}/{len(results)} {name}: {r.step.title}: $ {r.step.command}")
+            elif r.status == "done":
+                p.step(name, detail=f"done in {r.wall_s or 0.0:.1f} s", wall_s=r.wall_s)
+            elif r.status == "reused":
+                took = "" if r.wall_s is None else f" (took {r.wall_s:.1f} s)"
+                p.step(name, detail=f"reused{took}", reused=True)
+            elif r.status == "failed":
+                p.warning(f"step {name} failed after {r.wall_s or 0.0:.1f} s; log {r.log}")
 
 
 def _summary(console: Console, result: DemoResult) -> None:
@@ -126,10 +166,15 @@ def demo(
     except DemoError as exc:
         raise fail(str(exc)) from exc
     console = Console()
-    display = _Display()
     try:
-        with Live(display, console=console, refresh_per_second=4, transient=False):
-            result = run_demo(out, params, device, observer=display)
+        if logs.live():
+            display = _Display()
+            with Live(display, console=console, refresh_per_second=4, transient=False):
+                result = run_demo(out, params, device, observer=display)
+        else:
+            with logs.Progress("demo", "steps") as progress:
+                progress.info(f"demo ({params.mode}) into {out}, device {device}")
+                result = run_demo(out, params, device, observer=_Lines(progress))
     except StepFailedError as exc:
         console.print(f"[bold red]step {exc.step.name} failed[/bold red] (exit {exc.returncode})")
         console.print(f"  command: {exc.step.command}")

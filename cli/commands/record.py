@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 from rich.live import Live
 
+from cli import logs
 from cli.errors import domain_errors, fail
 
 err_console = Console(stderr=True)
@@ -112,10 +113,30 @@ def record(
         else:
             raise fail("--rig is required (or --simulated for the shipped simulated rig)")
         live: Live | None = None
+        lines = logs.Progress("record", "s")
+        last_line = [-logs.EVERY_S]
 
         def tick(recorder: Recorder) -> None:
             if live is not None:
                 live.update(render_status(recorder.status(), recorder.path))
+            elif not quiet and time.monotonic() - last_line[0] >= logs.EVERY_S:
+                last_line[0] = time.monotonic()
+                status = recorder.status()
+                streams = ", ".join(
+                    f"{s.stream} {s.rate_hz:.0f} Hz ({s.received} received, {s.dropped} dropped, "
+                    f"{s.rejected} rejected)"
+                    for s in status.streams
+                )
+                name = recorder.path.name if recorder.path is not None else clip_name.name
+                lines.info(
+                    f"{name}: {status.elapsed_s:.1f} s, {status.file_size_bytes / 2**20:.1f} MiB;"
+                    f" {streams}",
+                    elapsed_s=round(status.elapsed_s, 2),
+                    file_size_bytes=status.file_size_bytes,
+                    streams=[st.model_dump() for st in status.streams],
+                )
+                for warning in status.warnings:
+                    lines.warning(warning)
 
         def run(
             config: RigConfig,
@@ -125,7 +146,8 @@ def record(
             extra: dict[str, Driver] | None = None,
         ) -> None:
             nonlocal live
-            live = None if quiet else Live(console=err_console, refresh_per_second=4)
+            draw = not quiet and logs.live()
+            live = Live(console=err_console, refresh_per_second=4) if draw else None
             if live is not None:
                 live.start()
             try:
