@@ -159,6 +159,15 @@ def setup(fmt: str | None = None) -> LogFormat:
     return resolved
 
 
+def reset() -> None:
+    """Remove the application's handler and forget the chosen format (tests)."""
+    _chosen.clear()
+    for name in PACKAGES:
+        logger = logging.getLogger(name)
+        for old in [h for h in logger.handlers if isinstance(h, _Handler)]:
+            logger.removeHandler(old)
+
+
 def _duration(seconds: float) -> str:
     if seconds < 10:
         return f"{seconds:.1f} s"
@@ -240,7 +249,7 @@ class Progress:
 
     def step(self, note: str = "", n: int = 1, detail: str = "", **fields: Any) -> None:
         """``n`` steps finished (``note``: which; ``detail``: what came of it, a line of its
-        own above a live bar; ``fields``: figures for the line)."""
+        own above a live bar; ``fields``: figures for the JSON line)."""
         self.done += n
         self._last_part.pop(note, None)
         if self._rich is not None and self._task is not None:
@@ -262,9 +271,7 @@ class Progress:
         if self.total is not None and rate > 0 and self.done < self.total:
             eta = (self.total - self.done) / rate
             text += f", ~{_duration(eta)} left"
-        extra = ", ".join(f"{k.replace('_', ' ')} {_value(v)}" for k, v in fields.items())
-        text += (f": {note}" if note else "") + (f" ({extra})" if extra else "")
-        text += f": {detail}" if detail else ""
+        text += (f": {note}" if note else "") + (f": {detail}" if detail else "")
         body = {
             "event": "step",
             "done": self.done,
@@ -281,7 +288,7 @@ class Progress:
 
     def part(self, key: str, done: int, total: int | None, unit: str = "", **fields: Any) -> None:
         """Progress within the step ``key`` (``done`` of ``total`` ``unit``): a live sub-bar, or
-        a line at most every ``every_s`` seconds per ``key``."""
+        a line at most every ``every_s`` seconds per ``key`` (``fields``: for the JSON line)."""
         if self._rich is not None:
             task = self._parts.get(key)
             if task is None:
@@ -295,8 +302,7 @@ class Progress:
         self._last_part[key] = now
         of = f"/{total}" if total is not None else ""
         pct = f" ({100 * done / total:.0f}%)" if total else ""
-        extra = ", ".join(f"{k.replace('_', ' ')} {_value(v)}" for k, v in fields.items())
-        text = f"{key}: {done}{of} {unit}{pct}".rstrip() + (f", {extra}" if extra else "")
+        text = f"{key}: {done}{of} {unit}{pct}".rstrip()
         body = {"event": "part", "part": key, "done": done, "total": total, "unit": unit}
         self._emit(logging.INFO, text, {**body, **fields})
 
@@ -307,7 +313,3 @@ class Progress:
     def warning(self, message: str, **fields: Any) -> None:
         """A warning (always shown)."""
         self._emit(logging.WARNING, message, {"event": "warning", **fields})
-
-
-def _value(v: Any) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else str(v)

@@ -69,7 +69,9 @@ def simulate(
             results = simulate_sessions(
                 jobs,
                 workers=max(1, workers),
-                on_done=lambda s: progress.step(s.path.name, work_s=round(s.total_s, 2)),
+                on_done=lambda s: progress.step(
+                    s.path.name, detail=f"{s.total_s:.1f} s of work", work_s=round(s.total_s, 3)
+                ),
             )
     total = sum(r.total_s for r in results)
     simulated = clip_seconds * len(results)
