@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -71,6 +72,10 @@ class _Display:
         return Group(*parts)
 
 
+#: The clock at the start of a child's plain log line (the demo's own line has one).
+_CLOCK = re.compile(r"^\d{1,2}:\d\d:\d\d ")
+
+
 class _Lines:
     """The demo's progress without a terminal: a line when a step starts, ends or is reused,
     and the running step's newest output line every few seconds (``cli.logs``)."""
@@ -96,7 +101,8 @@ class _Lines:
                     if now - self.last_emit >= p.every_s:
                         self.last_emit, self.last_line = now, r.last_line
                         wall = now - (r.started or now)
-                        p.info(f"  {name} ({wall:.0f} s): {r.last_line[:200]}", step=name)
+                        line = _CLOCK.sub("", r.last_line, count=1)[:200]
+                        p.info(f"  {name} ({wall:.0f} s): {line}", step=name)
                 continue
             if r.status == "running":
                 self.last_emit = time.monotonic()

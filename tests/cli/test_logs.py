@@ -146,6 +146,6 @@ def test_the_demo_says_each_step_start_end_and_reuse(capsys: pytest.CaptureFixtu
     assert "2 steps" in out[0]
     assert "1/2 steps (50%)" in out[1] and "simulate: reused (took 3.0 s)" in out[1]
     assert "step 2/2 curate: Curate: $ acq curate" in out[2]
-    assert "curate" in out[3] and "1/2 clips" in out[3]
+    assert out[3].endswith("curate (0 s): curate: 1/2 clips")  # the child's clock dropped
     assert "2/2 steps (100%)" in out[4] and "curate: done in 4.5 s" in out[4]
     assert len(out) == 5
