@@ -18,18 +18,10 @@ from acquisition.sim.clip import SimulatedClip
 from acquisition.sim.simulate import simulate_clip
 from acquisition.simulate import write_simulated_session
 from dataset.curate import curate_dataset
+from forcekit_pytest.params import DAMAGED_SECONDS, DEFAULT_CLIP, SECONDS, SEED, SIZE
 from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters, DatasetInfo
 from schemas.manifest import ManifestSource, Split, SplitManifest, Trim
-
-#: Length of each fixture clip, s (the recorder and curation need at least about 1 s).
-SECONDS = 2.0
-#: Camera image size of the fixture clips (width, height), px.
-SIZE = (160, 90)
-#: Seed of every fixture clip (clips differ by name).
-SEED = 7
-#: The clip of ``forcekit_session`` when a test does not name one.
-DEFAULT_CLIP = "C_M1_T1_01"
 
 #: The tiny dataset's clips: one short clip per split, two in train.
 ASSIGNMENT: dict[Split, list[str]] = {
@@ -43,13 +35,12 @@ TRIMS = {Split.TEST_SEEN: Trim(head_frames=4, tail_frames=2)}
 #: The tiny dataset's curation: 32 px square crops, small shards.
 PARAMS = CurationParameters(size=32, max_shard_rows=50)
 
-#: Length of the damaged session's clip, s: four 1 s chunks, so one can be cut, one flipped
-#: and one kept whole.
-DAMAGED_SECONDS = 4.0
 #: The bit flipped in the damaged session.
 DAMAGE_FLIP_BIT = 0x10
 _CHUNK_OPCODE = 0x06
 _MCAP_MAGIC_LEN = 8
+
+__all__ = ["DAMAGED_SECONDS", "DEFAULT_CLIP", "SECONDS", "SEED", "SIZE"]
 
 
 @cache

@@ -28,13 +28,15 @@ import stat
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
-from acquisition.fakes.rig import SimulatedRig
-from forcekit_pytest import files
+from forcekit_pytest import params
 from forcekit_pytest.leaks import Snapshot
-from forcekit_pytest.rig import fault_plan, start_rig
+
+if TYPE_CHECKING:
+    from acquisition.fakes.rig import SimulatedRig
 
 Fingerprint = dict[str, tuple[int, int]]
 
@@ -90,20 +92,24 @@ class ForcekitFiles:
 
     def session(self, clip: str) -> Path:
         """``sessions/CLIP.mcap``."""
+        from forcekit_pytest import files
+
         folder = self.root / "sessions"
         return self._get(f"session:{clip}", lambda: files.write_clip(folder, clip))
 
     def damaged(self, clip: str) -> Path:
         """``damaged/CLIP.mcap``: the 4 s session of ``clip`` cut and with a flipped bit."""
+        from forcekit_pytest import files
 
         def build() -> Path:
-            whole = files.write_clip(self.root / "damaged-source", clip, files.DAMAGED_SECONDS)
+            whole = files.write_clip(self.root / "damaged-source", clip, params.DAMAGED_SECONDS)
             return files.damage(whole, self.root / "damaged" / f"{clip}.mcap")
 
         return self._get(f"damaged:{clip}", build)
 
     def dataset(self) -> Path:
         """``four-splits/dataset``."""
+        from forcekit_pytest import files
 
         def build() -> Path:
             _, out, _ = files.curate_four_splits(self.root / "four-splits")
@@ -113,6 +119,7 @@ class ForcekitFiles:
 
     def rosbag(self, clip: str) -> Path:
         """``rosbags/C_M1_T1_1.bag`` (the study's naming)."""
+        from forcekit_pytest import files
         from forcekit_pytest.rosbag import bag_name, write_study_bag
 
         def build() -> Path:
@@ -129,7 +136,7 @@ def forcekit_files(tmp_path_factory: pytest.TempPathFactory) -> ForcekitFiles:
 
 
 def _clip_of(request: pytest.FixtureRequest) -> str:
-    clip = getattr(request, "param", files.DEFAULT_CLIP)
+    clip = getattr(request, "param", params.DEFAULT_CLIP)
     if not isinstance(clip, str):
         raise TypeError(f"{request.fixturename}: parametrise with a clip name, not {clip!r}")
     return clip
@@ -150,7 +157,7 @@ def forcekit_session_factory(forcekit_files: ForcekitFiles) -> Iterator[Callable
     """``factory(clip) -> Path``: the session file of any clip (read-only)."""
     handed: list[Path] = []
 
-    def factory(clip: str = files.DEFAULT_CLIP) -> Path:
+    def factory(clip: str = params.DEFAULT_CLIP) -> Path:
         path = forcekit_files.session(clip)
         handed.append(path)
         return path
@@ -188,7 +195,7 @@ def forcekit_rosbag(
     forcekit_files.check(path, "forcekit_rosbag")
 
 
-RigFactory = Callable[..., SimulatedRig]
+RigFactory = Callable[..., "SimulatedRig"]
 
 
 @pytest.fixture
@@ -206,7 +213,7 @@ def forcekit_rig() -> Iterator[RigFactory]:
     with ExitStack() as stack:
 
         def factory(
-            clip: str = files.DEFAULT_CLIP,
+            clip: str = params.DEFAULT_CLIP,
             *,
             device: str = "force_sensor",
             silence: Sequence[tuple[float, float]] = (),
@@ -215,9 +222,11 @@ def forcekit_rig() -> Iterator[RigFactory]:
             wrong_header_hz: float = 0.0,
             truncate_p: float = 0.0,
             duplicate_p: float = 0.0,
-            seconds: float = files.SECONDS,
-            size: tuple[int, int] = files.SIZE,
+            seconds: float = params.SECONDS,
+            size: tuple[int, int] = params.SIZE,
         ) -> SimulatedRig:
+            from forcekit_pytest.rig import fault_plan, start_rig
+
             plan = fault_plan(
                 silence=silence,
                 errors=errors,

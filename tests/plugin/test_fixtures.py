@@ -163,3 +163,22 @@ def test_shared_files_are_deterministic_arrays(forcekit_session: Path) -> None:
     sim = files.simulated(files.DEFAULT_CLIP)
     assert np.all(np.diff(sim.force.t_s) > 0)
     assert forcekit_session.stat().st_size > 0
+
+
+def test_loading_the_plugin_imports_nothing_heavy() -> None:
+    """Every pytest run of a project with forcekit installed loads the plugin: it must stay
+    cheap and build nothing until a test asks for a fixture."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, forcekit_pytest.plugin\n"
+        "heavy = [m for m in ('acquisition.fakes.rig', 'dataset.curate', 'torch', 'cv2',"
+        " 'rosbags', 'pyarrow') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
