@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
 
+from cli import logs
 from cli.errors import domain_errors
 from cli.executors import ExecutorOption, RayAddressOption, futures_executor
 
@@ -53,22 +53,29 @@ def rosbag(
     (on a Ray cluster: add --executor ray --ray-address HEAD:6379; bags and --out on a shared
     filesystem)
     """
+    from acquisition.importers.bags import find_bags
     from acquisition.importers.profiles import parse_maps
     from acquisition.importers.rosbag_import import ImportOptions, ImportResult, import_bags
 
     console = Console(stderr=True)
-    with domain_errors():
+    with domain_errors(), logs.Progress("import", "bags") as progress:
         options = ImportOptions(profile=profile, maps=parse_maps(map_ or []), arm=arm, clip=clip)
 
         def done(r: ImportResult) -> None:
             for w in r.warnings:
-                print(f"warning: {w}", file=sys.stderr)
+                progress.warning(f"{r.source}: {w}")
             how = "picked from its topics" if r.auto else "as given"
-            console.print(
-                f"{r.source} → {r.session} (profile {r.profile}, {how}; arm {r.arm}; "
-                f"{r.messages} messages, {r.bag_seconds:.1f} s)"
+            progress.step(
+                r.session.name,
+                detail=(
+                    f"{r.source} → {r.session} (profile {r.profile}, {how}; arm {r.arm}; "
+                    f"{r.messages} messages, {r.bag_seconds:.1f} s)"
+                ),
+                messages=r.messages,
+                bag_s=round(r.bag_seconds, 3),
             )
 
+        progress.set_total(len(find_bags(paths)))
         with futures_executor(executor, max(1, workers), ray_address) as pool:
             results = import_bags(
                 paths, out, options, workers=max(1, workers), on_done=done, executor=pool
