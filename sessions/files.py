@@ -6,6 +6,7 @@ file with the final name is always a finished one; the MCAP header's profile is 
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 PARTIAL_SUFFIX = ".partial"
@@ -18,3 +19,13 @@ MCAP_SUFFIX = ".mcap"
 def partial_path(path: Path) -> Path:
     """Where the session ``path`` is written while it is open."""
     return path.with_name(path.name + PARTIAL_SUFFIX)
+
+
+def free_space(path: Path) -> str:
+    """``N MiB free on DIR`` for the folder of ``path`` (or why it is unknown)."""
+    folder = path.parent
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return f"free space on {folder} unknown"
+    return f"{free / 2**20:.1f} MiB free on {folder}"

@@ -21,7 +21,7 @@ from mcap.records import Attachment, Channel, Header, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from sessions.errors import RecoveryError, SessionExistsError, SessionWriteError
-from sessions.files import MCAP_SUFFIX, PARTIAL_SUFFIX, PROFILE
+from sessions.files import MCAP_SUFFIX, PARTIAL_SUFFIX, PROFILE, free_space
 from sessions.records import ChunkMessage
 from sessions.salvage import LooseMessage, SalvageScan, ScanRecord, WholeChunk
 
@@ -202,7 +202,10 @@ def _rewrite(
     try:
         out = open(tmp, "xb")  # noqa: SIM115 (closed below)
     except OSError as exc:
-        raise SessionWriteError(f"{tmp}: cannot create: {exc.strerror}") from exc
+        raise SessionWriteError(
+            f"{tmp}: cannot create: {exc.strerror} ({free_space(tmp)})"
+        ) from exc
+    failure: OSError | None = None
     try:
         writer = Writer(out, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD)
         writer.start(profile=header.profile or PROFILE, library=header.library)
@@ -211,6 +214,14 @@ def _rewrite(
             rewriter.record(record)
         writer.finish()  # type: ignore[no-untyped-call]
     except OSError as exc:
-        raise SessionWriteError(f"{tmp}: writing failed: {exc.strerror}") from exc
+        failure = exc
     finally:
-        out.close()
+        try:
+            out.close()  # flushes the buffer: a full disk can fail here too
+        except OSError as exc:
+            failure = failure or exc
+    if failure is not None:
+        why = failure.strerror or str(failure)
+        raise SessionWriteError(
+            f"{tmp}: writing failed: {why} ({free_space(tmp)}); the source is unchanged"
+        ) from failure

@@ -26,8 +26,9 @@ from schemas.jsonschema import message_schema_bytes
 from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
 from schemas.session import SessionInfo, SimulationTruth
 from schemas.version import software_version
+from sessions.checksums import with_crc
 from sessions.errors import SessionExistsError, SessionWriteError
-from sessions.files import PROFILE, partial_path
+from sessions.files import PROFILE, free_space, partial_path
 
 
 class SessionWriter:
@@ -67,6 +68,8 @@ class SessionWriter:
         self._channels: dict[str, int] = {}
         self._chunk_first_ns: int | None = None
         self._last_flush_wall = time.monotonic()
+        self._good_end = 0
+        """Bytes of the file up to the end of the last successful flush."""
         self._closed = False
         self._finished = False
         self.messages_written = 0
@@ -149,7 +152,7 @@ class SessionWriter:
                 sequence=sequence & 0xFFFFFFFF,
             )
         except OSError as exc:
-            raise SessionWriteError(f"{self.partial}: writing failed: {exc.strerror}") from exc
+            raise self._failed("writing", exc) from exc
         self.messages_written += 1
         if self._chunk_first_ns is None:
             self._chunk_first_ns = log_time_ns
@@ -167,14 +170,23 @@ class SessionWriter:
             self._writer.flush()  # type: ignore[no-untyped-call]
             if self._fsync:
                 os.fsync(self._stream.fileno())
+            self._stream.flush()
+            self._good_end = self._stream.tell()
         except OSError as exc:
-            raise SessionWriteError(f"{self.partial}: writing failed: {exc.strerror}") from exc
+            raise self._failed("writing", exc) from exc
         self._chunk_first_ns = None
         self._last_flush_wall = time.monotonic()
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
-        """Write a metadata record (string → string)."""
-        self._writer.add_metadata(name, values)
+        """Write a metadata record (string → string) with its ``crc32`` key
+        (``sessions.checksums``).
+
+        MCAP gives metadata no CRC of its own; the key lets a reader tell a damaged record.
+        """
+        try:
+            self._writer.add_metadata(name, with_crc(values))
+        except OSError as exc:
+            raise self._failed("writing", exc) from exc
 
     def add_simulation_truth(self, truth: SimulationTruth) -> None:
         """Write the ``simulation`` metadata record of a simulated session."""
@@ -192,9 +204,12 @@ class SessionWriter:
     ) -> None:
         """Attach a file (the rig config, a device's calibration); ``time_ns`` defaults to now."""
         now = time.time_ns() if time_ns is None else time_ns
-        self._writer.add_attachment(
-            create_time=now, log_time=now, name=name, media_type=media_type, data=data
-        )
+        try:  # the MCAP library writes the attachment's CRC, which the reader checks
+            self._writer.add_attachment(
+                create_time=now, log_time=now, name=name, media_type=media_type, data=data
+            )
+        except OSError as exc:
+            raise self._failed("writing", exc) from exc
 
     @property
     def bytes_written(self) -> int:
@@ -222,15 +237,40 @@ class SessionWriter:
         if self._closed:
             return
         self._closed = True
+        failure: OSError | None = None
         try:
             self._writer.finish()  # type: ignore[no-untyped-call]
             self._stream.flush()
             if self._fsync:
                 os.fsync(self._stream.fileno())
         except OSError as exc:
-            raise SessionWriteError(f"{self.partial}: finishing failed: {exc.strerror}") from exc
-        finally:
-            self._stream.close()
+            failure = exc
+        try:
+            self._stream.close()  # flushes what is buffered: a full disk can fail here too
+        except OSError as exc:
+            failure = failure or exc
+        if failure is not None:
+            self._cut_back()
+            raise self._failed("finishing", failure) from failure
+
+    def _cut_back(self) -> None:
+        """After a failed write, cut the ``.partial`` back to its last whole flushed chunk.
+
+        The tail written since then may hold half a record; without it the file ends on a
+        record boundary (the salvage scan reads it the same either way) and gives back space.
+        """
+        try:
+            if 0 < self._good_end < self.partial.stat().st_size:
+                os.truncate(self.partial, self._good_end)
+        except OSError:
+            pass  # the file keeps its tail; still readable by the salvage scan
+
+    def _failed(self, action: str, exc: OSError) -> SessionWriteError:
+        """One line naming the file, the error and the free space left on its disk."""
+        why = exc.strerror or str(exc) or type(exc).__name__
+        return SessionWriteError(
+            f"{self.partial}: {action} failed: {why} ({free_space(self.partial)})"
+        )
 
 
 def session_metadata(info: SessionInfo) -> dict[str, str]:
