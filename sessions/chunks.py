@@ -1,11 +1,12 @@
 """Reading a file's chunks for their messages, and putting those messages in log-time order.
 
 ``ChunkLoader`` decompresses the chunk a ``ChunkRef`` points at and returns its messages sorted
-by log time; at the first damaged chunk it reports the damage (with what was kept before it) and
-loads nothing more. ``in_log_time_order`` merges the chunks with ``heapq.merge``: each chunk
-enters the merge as a marker at its start time and is decompressed only when the merge reaches
-that time, so at most the chunks that overlap in time are held at once, and a message is
-released once no later chunk can hold an earlier one.
+by log time; a damaged chunk is reported (the byte range, messages and log-time span it held,
+with what was kept so far) and skipped, and loading goes on with the next.
+``in_log_time_order`` merges the chunks with ``heapq.merge``: each chunk enters the merge as a
+marker at its start time and is decompressed only when the merge reaches that time, so at most
+the chunks that overlap in time are held at once, and a message is released once no later chunk
+can hold an earlier one.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from typing import NamedTuple
 
 from sessions.index import ChunkRef
 from sessions.records import (
-    MAGIC,
     Buffer,
     ChunkMessage,
     RecordDamageError,
@@ -26,10 +26,11 @@ from sessions.records import (
     read_chunk,
     record_at,
 )
-from sessions.salvage import SalvageReport
+from sessions.salvage import SalvageReport, Skipped
 
 OnDamage = Callable[[RecordDamageError, SalvageReport], None]
-"""Called once, at the first damaged chunk, with the damage and what was kept before it."""
+"""Called at each damaged chunk with the damage and the report so far (its last skipped range
+is this chunk)."""
 
 
 class ChunkLoader:
@@ -52,20 +53,21 @@ class ChunkLoader:
         self._on_damage = on_damage
         self._wanted = wanted
         self._payload = payload
-        self.stopped = False
+        self.skipped: list[Skipped] = []
         self.kept_chunks = 0
         self.kept_messages = 0
         self._span: tuple[int, int] | None = None
 
     def load(self, ref: ChunkRef) -> list[ChunkMessage]:
-        """The messages of ``ref`` sorted by log time ([] once a chunk was found damaged)."""
-        if self.stopped:
-            return []
+        """The messages of ``ref`` sorted by log time ([] if the chunk is damaged)."""
         try:
             msgs = self._messages(ref)
         except RecordDamageError as exc:
-            self.stopped = True
-            self._on_damage(exc, self._report(exc))
+            end = ref.offset + ref.length if ref.length else self._size
+            self.skipped.append(
+                Skipped(ref.offset, end, exc.why, ref.messages, ref.start_ns, ref.end_ns)
+            )
+            self._on_damage(exc, self.report())
             return []
         self.kept_chunks += 0 if ref.loose else 1
         self.kept_messages += len(msgs)
@@ -84,11 +86,19 @@ class ChunkLoader:
         _chunk, data, _end = read_chunk(self._buf, ref.offset, self._size)
         return chunk_messages(data, ref.offset, self._wanted, self._payload)
 
-    def _report(self, damage: RecordDamageError) -> SalvageReport:
+    def report(self) -> SalvageReport:
+        """What was kept and skipped so far."""
         span = self._span
         seconds = 0.0 if span is None else (span[1] - span[0]) / 1e9
-        kept_bytes = max(damage.offset, len(MAGIC))
-        return SalvageReport(self.kept_chunks, self.kept_messages, seconds, self._size, kept_bytes)
+        kept_bytes = self._size - sum(s.end - s.start for s in self.skipped)
+        return SalvageReport(
+            self.kept_chunks,
+            self.kept_messages,
+            seconds,
+            self._size,
+            kept_bytes,
+            tuple(self.skipped),
+        )
 
 
 def start_order(refs: Iterable[ChunkRef]) -> list[ChunkRef]:

@@ -2,8 +2,10 @@
 
 ``index_from_summary`` builds it from an intact file's summary, its metadata and attachment
 indexes and its message indexes, without decompressing a chunk (so opening is fast; ``acq
-manifest`` opens every session). ``index_from_scan`` builds it from the salvage scan when the file
-has no usable summary, and says how much was kept.
+manifest`` opens every session). A damaged metadata record or attachment costs only itself, and
+each is checked against its checksum (``sessions.checksums``); ``problems`` names those that
+fail. ``index_from_scan`` builds it from the salvage scan when the file has no usable summary,
+and says how much was kept and what was skipped.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Header, Metadata, Schema
 
+from sessions.checksums import attachment_crc_problem, metadata_crc_problem
 from sessions.records import (
     Buffer,
     RecordDamageError,
@@ -38,6 +41,10 @@ class ChunkRef:
     start_ns: int
     end_ns: int
     loose: bool = False
+    length: int = 0
+    """Bytes of the chunk record (0: unknown)."""
+    messages: int | None = None
+    """Messages in the chunk, where its message indexes say."""
 
 
 @dataclass
@@ -67,6 +74,8 @@ class FileIndex:
     attachments: dict[str, bytes] = field(default_factory=dict)
     salvage: SalvageReport | None = None
     damage: str = ""
+    problems: list[str] = field(default_factory=list)
+    """Metadata and attachments that are damaged or fail their checksum, one line each."""
 
     def count(self, cid: int, first_ns: int, last_ns: int, n: int) -> None:
         """Add ``n`` messages of channel ``cid``."""
@@ -87,11 +96,18 @@ def index_from_summary(file: IO[bytes], buf: Buffer, size: int) -> FileIndex | N
         for ci in summary.chunk_indexes:
             if ci.chunk_start_offset + ci.chunk_length > size:
                 return None
-            idx.refs.append(
-                ChunkRef(ci.chunk_start_offset, ci.message_start_time, ci.message_end_time)
-            )
-            if ci.message_index_offsets and not _count_index(ci, buf, size, idx):
+            n = _count_index(ci, buf, size, idx) if ci.message_index_offsets else None
+            if ci.message_index_offsets and n is None:
                 return None
+            idx.refs.append(
+                ChunkRef(
+                    ci.chunk_start_offset,
+                    ci.message_start_time,
+                    ci.message_end_time,
+                    length=ci.chunk_length,
+                    messages=n,
+                )
+            )
         if summary.chunk_indexes and not any(
             ci.message_index_offsets for ci in summary.chunk_indexes
         ):
@@ -99,41 +115,71 @@ def index_from_summary(file: IO[bytes], buf: Buffer, size: int) -> FileIndex | N
                 _chunk, data, _ = read_chunk(buf, ref.offset, size)
                 for m in chunk_messages(data, ref.offset, payload=set(), ordered=False):
                     idx.count(m.channel_id, m.log_time_ns, m.log_time_ns, 1)
-        for mi in summary.metadata_indexes:
-            md: Metadata = _indexed(buf, mi.offset, size, Opcode.METADATA, Metadata)
-            idx.metadata[md.name] = dict(md.metadata)
-        for ai in summary.attachment_indexes:
-            at: Attachment = _indexed(buf, ai.offset, size, Opcode.ATTACHMENT, Attachment)
-            idx.attachments[at.name] = bytes(at.data)
     except (RecordDamageError, McapError, struct.error, ValueError, UnicodeDecodeError):
         return None
+    for mi in summary.metadata_indexes:
+        _read_metadata(buf, mi.offset, size, mi.name, idx)
+    for ai in summary.attachment_indexes:
+        _read_attachment(buf, ai.offset, size, ai.name, idx)
     stats = summary.statistics
     if stats is not None and stats.message_count != sum(c.count for c in idx.counts.values()):
         return None  # messages outside chunks, or indexes that disagree: read it all
     return idx
 
 
-def _indexed(buf: Buffer, offset: int, size: int, opcode: int, cls: Any) -> Any:
+def _indexed(buf: Buffer, offset: int, size: int, opcode: int, cls: Any) -> tuple[Any, int, int]:
     op, body, end = record_at(buf, offset, size)
     if op != opcode:
         raise RecordDamageError(offset, f"index points at opcode {op:#x}, expected {opcode:#x}")
-    return parse_record(cls, buf, body, end)
+    return parse_record(cls, buf, body, end), body, end
 
 
-def _count_index(ci: Any, buf: Buffer, size: int, idx: FileIndex) -> bool:
-    """Add a chunk's message-index records to the per-channel counts (False: out of bounds)."""
+_DAMAGE = (RecordDamageError, McapError, struct.error, ValueError, UnicodeDecodeError)
+
+
+def _read_metadata(buf: Buffer, offset: int, size: int, name: str, idx: FileIndex) -> None:
+    """Add the metadata record the summary points at, or a problem naming it."""
+    try:
+        md: Metadata = _indexed(buf, offset, size, Opcode.METADATA, Metadata)[0]
+    except _DAMAGE as exc:
+        idx.problems.append(f"metadata record {name!r} at byte {offset} is damaged ({exc})")
+        return
+    idx.metadata[md.name] = dict(md.metadata)
+    problem = metadata_crc_problem(md.name, idx.metadata[md.name])
+    if problem is not None:
+        idx.problems.append(f"{problem} (record at byte {offset})")
+
+
+def _read_attachment(buf: Buffer, offset: int, size: int, name: str, idx: FileIndex) -> None:
+    """Add the attachment the summary points at, or a problem naming it."""
+    try:
+        at, body, end = _indexed(buf, offset, size, Opcode.ATTACHMENT, Attachment)
+    except _DAMAGE as exc:
+        idx.problems.append(f"attachment {name!r} at byte {offset} is damaged ({exc})")
+        return
+    idx.attachments[at.name] = bytes(at.data)
+    problem = attachment_crc_problem(at.name, buf, body, end)
+    if problem is not None:
+        idx.problems.append(f"{problem} (record at byte {offset})")
+
+
+def _count_index(ci: Any, buf: Buffer, size: int, idx: FileIndex) -> int | None:
+    """Add a chunk's message-index records to the per-channel counts; the chunk's message
+    count (None: out of bounds)."""
     pos = ci.chunk_start_offset + ci.chunk_length
     end = pos + ci.message_index_length
     if end > size:
-        return False
+        return None
+    n = 0
     while pos < end:
         op, body, rec_end = record_at(buf, pos, end)
         if op == Opcode.MESSAGE_INDEX:
             cid, times = message_index_times(buf, body, rec_end)
             if len(times):
                 idx.count(cid, int(times.min()), int(times.max()), len(times))
+                n += len(times)
         pos = rec_end
-    return True
+    return n
 
 
 def index_from_scan(buf: Buffer, size: int) -> FileIndex:
@@ -152,7 +198,15 @@ def index_from_scan(buf: Buffer, size: int) -> FileIndex:
                     idx.count(inner.channel_id, inner.log_time_ns, inner.log_time_ns, 1)
                     times.append(inner.log_time_ns)
             if times:
-                idx.refs.append(ChunkRef(record.offset, min(times), max(times)))
+                idx.refs.append(
+                    ChunkRef(
+                        record.offset,
+                        min(times),
+                        max(times),
+                        length=record.end - record.offset,
+                        messages=len(times),
+                    )
+                )
         elif isinstance(record, LooseMessage):
             t = record.message.log_time_ns
             idx.refs.append(ChunkRef(record.offset, t, t, loose=True))
@@ -167,7 +221,8 @@ def index_from_scan(buf: Buffer, size: int) -> FileIndex:
             idx.attachments[record.name] = bytes(record.data)
         elif not isinstance(record, Header):  # pragma: no cover - ScanRecord is closed
             raise TypeError(f"unexpected record {type(record).__name__}")
-    if not scan.data_end:
+    idx.problems.extend(scan.problems)
+    if not scan.whole:
         idx.salvage = scan.report()
         idx.damage = str(scan.damage) if scan.damage is not None else "file ends early"
     return idx

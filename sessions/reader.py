@@ -6,12 +6,16 @@
   time spans come from the summary and the indexes (``sessions.index``), without decompressing a
   single chunk, so opening is fast (``acq manifest`` relies on it);
 * a truncated or damaged file (no usable summary): the salvage scan (``sessions.salvage``) keeps
-  every whole record up to the first damaged one. A warning says how much was kept
-  (``salvage``); ``strict=True`` raises ``SessionDamagedError`` instead.
+  every whole record, skipping damaged ones and going on at the next valid record. A warning
+  says how much was kept and what was skipped (``salvage``); ``strict=True`` raises
+  ``SessionDamagedError`` instead.
 
 A chunk that turns out damaged only when messages are read (its bytes changed, the summary is
-intact) is handled the same way at that moment: a warning and ``salvage`` set, or an error when
-``strict``.
+intact) is handled the same way at that moment: skipped, with a warning and ``salvage`` set, or
+an error when ``strict``; the chunks after it are read. Metadata records and attachments are
+checked against their checksums (``sessions.checksums``; a file written before they had one is
+not checked): one that is damaged or fails is listed in ``problems``, with a warning, or an
+error when ``strict``.
 
 Times: ``log_time_ns`` is the MCAP log time, the host receive time in UNIX ns.
 """
@@ -102,6 +106,10 @@ class SessionReader:
             self.salvage: SalvageReport | None = index.salvage
             if index.salvage is not None:
                 self._report_damage(index.damage, index.salvage)
+            self.problems: list[str] = list(index.problems)
+            """Metadata records and attachments that are damaged or fail their checksum."""
+            if self.problems:
+                self._report_problems()
             self.metadata: dict[str, dict[str, str]] = index.metadata
             self.attachments: dict[str, bytes] = index.attachments
             self._topic_of: dict[int, str] = {}
@@ -155,6 +163,22 @@ class SessionReader:
             f"{self.path}: damaged or truncated ({damage}); salvaged: {report.describe()}",
             stacklevel=3,
         )
+
+    def _report_problems(self) -> None:
+        line = "; ".join(self.problems)
+        if self.strict:
+            raise SessionDamagedError(f"{self.path}: {line}")
+        warnings.warn(f"{self.path}: {line}", stacklevel=3)
+
+    @property
+    def damaged(self) -> bool:
+        """Something was skipped or failed a checksum (so far: chunks are checked as read)."""
+        return self.salvage is not None or bool(self.problems)
+
+    def damage_summary(self) -> str:
+        """One line saying what was lost or failed (empty if nothing)."""
+        parts = [] if self.salvage is None else [self.salvage.describe()]
+        return "; ".join(parts + self.problems)
 
     def _check_channels(self) -> None:
         for cid, ch in sorted(self._index.channels.items()):
@@ -263,19 +287,38 @@ class SessionReader:
         wanted = set(topics)
         return {cid for cid, t in self._topic_of.items() if t in wanted}
 
-    def _chunk_failed(self, damage: RecordDamageError, report: SalvageReport) -> None:
+    def _chunk_failed(self, damage: RecordDamageError | None, report: SalvageReport) -> None:
+        """A chunk was skipped (``damage``), or a read that skipped some ended (None)."""
+        earlier = self._index.salvage
+        if earlier is not None:  # a salvaged file whose chunk fails on reading: add it
+            report = SalvageReport(
+                earlier.kept_chunks,
+                earlier.kept_messages,
+                earlier.kept_seconds,
+                earlier.file_bytes,
+                earlier.kept_bytes,
+                earlier.skipped + report.skipped,
+            )
         self.salvage = report
-        self._report_damage(str(damage), report)
+        if damage is not None:
+            skipped = report.skipped[-1].describe() if report.skipped else str(damage)
+            self._report_damage(f"skipped {skipped}", report)
 
     def _messages(
         self, wanted: set[int] | None, payload: set[int] | None = None
     ) -> Iterator[ChunkMessage]:
         """The messages of channels ``wanted`` (None: all) in log-time order, across chunks.
 
-        Stops at the first damaged chunk (a warning and ``salvage``, or an error if strict).
+        Skips a damaged chunk (a warning and ``salvage``, or an error if strict).
         """
         loader = ChunkLoader(self._buf, self._size, self._chunk_failed, wanted, payload)
-        return in_log_time_order(start_order(self._index.refs), loader.load)
+        yield from in_log_time_order(start_order(self._index.refs), loader.load)
+        self._settle(loader)
+
+    def _settle(self, loader: ChunkLoader) -> None:
+        """After a full read that skipped chunks: ``salvage`` counts every chunk kept."""
+        if loader.skipped:
+            self._chunk_failed(None, loader.report())
 
     def iter_raw(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         """Every message of ``topics`` (all if None), undecoded, in log-time order."""
@@ -318,6 +361,7 @@ class SessionReader:
         for ref in start_order(self._index.refs):  # every message is kept: no merge needed
             for m in loader.load(ref):
                 by_cid[m.channel_id].append(m)
+        self._settle(loader)
         for items in by_topic.values():
             items.sort(key=log_time_of)  # stable: equal times keep chunk order
         return Assembler(self.path, by_topic).session(images=images)

@@ -3,17 +3,19 @@
 A recorder killed with SIGKILL (or a full disk, or a power cut) leaves ``NAME.mcap.partial``:
 the header, the metadata and attachments written at the start, and every chunk flushed so far,
 then perhaps half a chunk. Recovery reads it with the salvage scan (``sessions.salvage``, the
-same one the reader uses), which keeps every whole record up to the first one that is cut off or
-corrupt (a chunk is only kept when it decompresses and its CRC matches), and writes what it kept
-through a fresh writer, with the original schemas, channels, metadata and attachments, and a new
-summary. What it kept is reported as the log-time span of the messages and their count per topic.
+same one the reader uses), which keeps every whole record and skips those that are cut off or
+corrupt (a chunk is only kept when it decompresses and its CRC matches), going on at the next
+valid record. It writes what it kept through a fresh writer, with the original schemas,
+channels, metadata and attachments, and a new summary. What it kept is reported as the
+log-time span of the messages and their count per topic, and what it skipped as byte ranges
+(with the messages and log times of a skipped chunk, where the file's indexes tell).
 """
 
 from __future__ import annotations
 
 import mmap
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 from sessions.errors import RecoveryError, SessionExistsError, SessionWriteError
 from sessions.files import MCAP_SUFFIX, PARTIAL_SUFFIX, PROFILE, free_space
 from sessions.records import ChunkMessage
-from sessions.salvage import LooseMessage, SalvageScan, ScanRecord, WholeChunk
+from sessions.salvage import LooseMessage, SalvageScan, ScanRecord, Skipped, WholeChunk
 
 
 @dataclass
@@ -45,6 +47,11 @@ class RecoveryReport:
     bytes_read: int = 0
     """Bytes of the source up to the end of the last whole record kept."""
     bytes_total: int = 0
+    skipped: list[Skipped] = field(default_factory=list)
+    """Damaged byte ranges the scan skipped (it went on at the next valid record)."""
+    problems: list[str] = field(default_factory=list)
+    """Metadata and attachments that failed their checksum; such an attachment is not copied
+    (the new file would give it a fresh, matching CRC), such metadata keeps its stale key."""
 
     @property
     def kept_s(self) -> float:
@@ -96,10 +103,12 @@ def recover_session(
                 raise RecoveryError(f"{source}: not a readable MCAP file ({why})")
             if not isinstance(first, Header):
                 raise RecoveryError(f"{source}: no MCAP header")
-            _rewrite(first, records, tmp, report, chunk_size_bytes)
-            report.complete = scan.data_end
+            _rewrite(first, _checked(records, scan), tmp, report, chunk_size_bytes)
+            report.complete = scan.whole
             report.stopped_at = "" if scan.damage is None else str(scan.damage)
-            report.bytes_read = scan.kept_end
+            report.bytes_read = scan.report().kept_bytes
+            report.skipped = list(scan.skipped)
+            report.problems = list(scan.problems)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -115,6 +124,17 @@ def recover_session(
         raise SessionExistsError(f"{output}: appeared while recovering; not overwriting")
     os.replace(tmp, output)
     return report
+
+
+def _checked(records: Iterable[ScanRecord], scan: SalvageScan) -> Iterator[ScanRecord]:
+    """``records`` without the attachments that failed their CRC (the scan lists them)."""
+    seen = 0
+    for record in records:
+        failed = len(scan.problems) > seen
+        seen = len(scan.problems)
+        if failed and isinstance(record, Attachment):
+            continue
+        yield record
 
 
 class _Rewriter:

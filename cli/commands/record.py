@@ -412,13 +412,22 @@ def recover(
 
     with domain_errors():
         report = recover_session(file, out)
-        state = "complete" if report.complete else f"truncated ({report.stopped_at})"
+        if report.complete:
+            state = "complete"
+        elif report.skipped and report.skipped[-1].end < report.bytes_total:
+            state = f"damaged ({len(report.skipped)} ranges skipped)"
+        else:
+            state = f"truncated ({report.stopped_at})"
         print(
             f"recovered {report.output}: kept {report.kept_s:.2f} s, {report.messages} messages "
             f"on {len(report.per_topic)} topics; source was {state}"
         )
         for topic, n in sorted(report.per_topic.items()):
             print(f"  {topic}: {n}")
+        for skipped in report.skipped:
+            print(f"  skipped {skipped.describe()}")
+        for problem in report.problems:
+            print(f"  checksum: {problem}")
 
 
 def register(app: typer.Typer) -> None:

@@ -243,19 +243,22 @@ def test_lost_summary_with_whole_data_is_not_damage(tmp_path: Path, session: Pat
 def test_damaged_chunk_found_while_reading(tmp_path: Path, session: Path) -> None:
     bad = tmp_path / "d.mcap"
     offset = _corrupt_chunk(session, bad, 3)
+    chunks = len(_chunk_ends(session))
     with SessionReader(bad) as r:
         assert r.salvage is None  # the summary is intact: damage shows on reading
-        with pytest.warns(UserWarning, match=r"d\.mcap: damaged"):
+        total = sum(t.count for t in r.topics.values())
+        with pytest.warns(UserWarning, match=r"d\.mcap: damaged.*skipped bytes"):
             msgs = list(r.iter_raw())
         assert r.salvage is not None
-        assert r.salvage.kept_chunks == 3
-        assert r.salvage.kept_bytes == offset
-        assert len(msgs) == r.salvage.kept_messages > 0
+        assert r.salvage.kept_chunks == chunks - 1  # the chunks after it are read too
+        (skipped,) = r.salvage.skipped
+        assert skipped.start == offset and skipped.messages == r.salvage.lost_messages
+        assert len(msgs) == r.salvage.kept_messages == total - (skipped.messages or 0)
     with SessionReader(bad, strict=True) as r, pytest.raises(SessionDamagedError, match=r"d\.mcap"):
         r.read_arrays()
 
 
-def test_damaged_chunk_without_summary_stops_the_scan(tmp_path: Path, session: Path) -> None:
+def test_damaged_chunk_without_summary_is_skipped(tmp_path: Path, session: Path) -> None:
     bad = tmp_path / "e.mcap"
     offset = _corrupt_chunk(session, bad, 2)
     bad.write_bytes(bad.read_bytes()[:-100])  # and no footer
@@ -263,7 +266,8 @@ def test_damaged_chunk_without_summary_stops_the_scan(tmp_path: Path, session: P
         r = SessionReader(bad)
     with r:
         assert r.salvage is not None
-        assert r.salvage.kept_chunks == 2 and r.salvage.kept_bytes <= offset
+        assert r.salvage.kept_chunks == len(_chunk_ends(session)) - 1
+        assert r.salvage.skipped[0].start == offset
 
 
 @pytest.mark.parametrize(
