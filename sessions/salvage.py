@@ -167,6 +167,14 @@ _CHUNK_TIMES = struct.Struct("<QQ")
 """A Chunk record's body opens with its messages' start and end log time, ns."""
 
 
+def _name(opcode: int) -> str:
+    """``attachment``, ``chunk``, ... for an opcode (its hex value if unknown)."""
+    try:
+        return Opcode(opcode).name.lower().replace("_", " ")
+    except ValueError:
+        return f"opcode {opcode:#x}"
+
+
 class SalvageScan:
     """One pass over ``buf`` (``size`` bytes) from its start; iterate it once.
 
@@ -217,7 +225,8 @@ class SalvageScan:
                 pos = self._resume(pos, exc)
                 continue
             except (McapError, struct.error, ValueError, UnicodeDecodeError) as exc:
-                pos = self._resume(pos, RecordDamageError(pos, str(exc) or type(exc).__name__))
+                why = f"{_name(opcode)} record does not parse: {str(exc) or type(exc).__name__}"
+                pos = self._resume(pos, RecordDamageError(pos, why))
                 continue
             if opcode == Opcode.MESSAGE_INDEX and self._lost is not None:
                 _cid, times = message_index_times(self._buf, body, end)
@@ -243,6 +252,8 @@ class SalvageScan:
         else:
             nxt = self._next_valid(pos + 1)
         lost = Skipped(pos, self._size if nxt is None else nxt, damage.why)
+        if nxt is not None and nxt == claimed and self._buf[pos] != Opcode.CHUNK:
+            lost.messages = 0  # one record, not a chunk: it held no messages
         self._chunk_header_times(pos, lost)
         self.skipped.append(lost)
         self._lost = lost
