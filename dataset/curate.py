@@ -12,7 +12,9 @@ manifest. ``.work/`` is removed at the end.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
+import warnings
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -58,6 +60,7 @@ from schemas.manifest import Split, Trim, load_manifest
 from schemas.session import CropBox, SessionInfo
 from schemas.version import software_version
 from sessions.decode import decode_image
+from sessions.errors import SessionDamagedError
 from sessions.reader import SessionReader
 
 I64 = npt.NDArray[np.int64]
@@ -105,9 +108,37 @@ def curate_clip(
     trim: Trim,
     progress: ClipProgress | None = None,
     camera_latency_s: float | None = None,
+    salvage: bool = False,
 ) -> ClipResult:
-    """Curate one clip: its rows (one per kept camera frame) and per-clip statistics."""
-    with SessionReader(session) as reader:
+    """Curate one clip: its rows (one per kept camera frame) and per-clip statistics.
+
+    A damaged source (a skipped chunk, a failed checksum) is refused unless ``salvage``; then
+    its intact chunks are curated and the summary's ``salvaged`` says what was lost.
+    """
+    try:
+        return _curate_clip(session, params, trim, progress, camera_latency_s, salvage)
+    except SessionDamagedError as exc:
+        raise CurationError(
+            f"{exc}; refusing a damaged source (acq curate --salvage curates its intact "
+            "chunks and records what was lost in info.json)"
+        ) from exc
+
+
+def _curate_clip(
+    session: Path,
+    params: CurationParameters,
+    trim: Trim,
+    progress: ClipProgress | None,
+    camera_latency_s: float | None,
+    salvage: bool,
+) -> ClipResult:
+    with warnings.catch_warnings():
+        if salvage:  # what was lost goes into the summary, not onto stderr
+            warnings.simplefilter("ignore")
+        reader = SessionReader(session, strict=not salvage)
+    with reader, warnings.catch_warnings():
+        if salvage:
+            warnings.simplefilter("ignore")
         info = reader.info
         arrays = reader.read_arrays(images=False)
         aligned = align_clip(arrays, info, params, camera_latency_s)
@@ -121,6 +152,7 @@ def curate_clip(
         frame_h = int(heights[0]) if heights.size else info.rig.image_height
         plan = image_plan(params, info, frame_w, frame_h)
         images = _process_images(reader, cam.log_time_ns, keep, plan, name, progress)
+        salvaged = reader.damage_summary() if reader.damaged else ""
     idx = keep
     rows = int(idx.size)
     state = aligned.state[idx]
@@ -163,6 +195,7 @@ def curate_clip(
         crop_box=plan.crop,
         fps=aligned.fps,
         image_size=plan.output_size(frame_w, frame_h),
+        salvaged=salvaged,
     )
     return ClipResult(table=table, summary=summary)
 
@@ -205,7 +238,9 @@ def run_job(job: ClipJob, progress: ClipProgress | None = None) -> ClipSummary:
     cached = load_cached(job)
     if cached is not None:
         return cached
-    result = curate_clip(job.source, job.params, job.trim, progress, job.camera_latency_s)
+    result = curate_clip(
+        job.source, job.params, job.trim, progress, job.camera_latency_s, job.salvage
+    )
     store_cached(job, result.table, result.summary)
     return result.summary
 
@@ -247,6 +282,8 @@ def _clip_detail(s: ClipSummary) -> str:
             parts.append(f"{device} drift {fit['drift_ppm']:+.1f} ppm")
         else:
             parts.append(f"{device} on receive times")
+    if s.salvaged:
+        parts.append(f"SALVAGED: {s.salvaged}")
     if s.cached:
         parts.append("cached")
     return ", ".join(parts)
@@ -272,8 +309,12 @@ def curate_dataset(
     executor: Executor | JobBackend | None = None,
     on_event: EventSink | None = None,
     camera_latency_s: float | None = None,
+    salvage: bool = False,
 ) -> DatasetInfo:
     """Build contract 4's dataset under ``out_dir`` from a manifest; returns its info.
+
+    A damaged source is refused unless ``salvage``: then its intact chunks are curated and its
+    ``info.json`` source entry says what was lost (``salvaged``).
 
     Resumes an interrupted run into the same ``out_dir`` (its ``.work/`` cache); refuses an
     ``out_dir`` that already holds a finished dataset.
@@ -295,6 +336,8 @@ def curate_dataset(
             f"{out_dir}: already holds a dataset ({INFO_FILE}); curate into a new directory"
         )
     jobs = plan_jobs(manifest, root, params, work_dir, camera_latency_s)
+    if salvage:
+        jobs = [dataclasses.replace(j, salvage=True) for j in jobs]
     if not jobs:
         raise CurationError(f"{manifest_path}: the manifest lists no clips")
     work_dir.mkdir(parents=True, exist_ok=True)
@@ -343,6 +386,7 @@ def curate_dataset(
                 rows=summaries[j.clip].rows,
                 crop_box=summaries[j.clip].crop_box,
                 clock_fit=summaries[j.clip].clock_fit,
+                salvaged=summaries[j.clip].salvaged or None,
             )
             for j in jobs
         ],

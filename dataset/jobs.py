@@ -45,6 +45,8 @@ class ClipSummary:
     crop_box: CropBox | None
     fps: float
     image_size: tuple[int, int]
+    salvaged: str = ""
+    """What a damaged source lost (curated with ``--salvage``); empty when it was intact."""
     cached: bool = False
 
     def to_json(self) -> str:
@@ -58,6 +60,7 @@ class ClipSummary:
                 "crop_box": None if self.crop_box is None else self.crop_box.model_dump(),
                 "fps": self.fps,
                 "image_size": list(self.image_size),
+                "salvaged": self.salvaged,
             }
         )
 
@@ -76,6 +79,7 @@ class ClipSummary:
             crop_box=None if raw["crop_box"] is None else CropBox.model_validate(raw["crop_box"]),
             fps=float(raw["fps"]),
             image_size=(int(raw["image_size"][0]), int(raw["image_size"][1])),
+            salvaged=str(raw.get("salvaged", "")),
             cached=True,
         )
 
@@ -93,6 +97,8 @@ class ClipJob:
     params: CurationParameters
     work_dir: Path
     camera_latency_s: float | None = None
+    salvage: bool = False
+    """Curate a damaged source's intact chunks (else a damaged source is refused)."""
 
     @property
     def cache_path(self) -> Path:

@@ -106,6 +106,11 @@ class SourceInfo(_Model):
     clock_fit: dict[str, dict[str, float]] = Field(
         default_factory=dict, description="Per device: fitted offset_s, drift_ppm, residual_s."
     )
+    salvaged: str | None = Field(
+        default=None,
+        description="For a damaged source curated with --salvage: what it lost (skipped byte "
+        "ranges, messages and log times, failed checksums). None: the source was intact.",
+    )
 
 
 class CurationParameters(_Model):

@@ -59,6 +59,14 @@ def curate(
     ] = None,
     max_shard_rows: Annotated[int, typer.Option(help="Rows per shard at most.")] = 2048,
     max_shard_mb: Annotated[int, typer.Option(help="Shard size at most, MiB.")] = 256,
+    salvage: Annotated[
+        bool,
+        typer.Option(
+            "--salvage",
+            help="Curate a damaged source's intact chunks (refused otherwise); what it lost "
+            "is printed and recorded in info.json's source entry.",
+        ),
+    ] = False,
 ) -> None:
     """Curate the manifest's clips into aligned, cropped Parquet/PNG shards.
 
@@ -132,6 +140,7 @@ def curate(
                 workers=workers,
                 on_event=on_event,
                 camera_latency_s=None if camera_latency_ms is None else camera_latency_ms / 1e3,
+                salvage=salvage,
             )
     rows = ", ".join(f"{split}: {s.rows}" for split, s in info.splits.items())
     console.print(f"wrote {out}: {len(info.shards)} shards; rows {rows}")
