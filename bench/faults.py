@@ -10,12 +10,14 @@ Sections (each a function that returns its printed lines; ``main`` prints the ch
   sent *in* a genuine stream, just before the genuine datagram it was made from, and the
   table reports how many of the ``AFTER`` genuine records following each poison were kept.
 
-Later sections (SIGKILL-and-recover trials, truncations, bit flips of session files) plug in
-as more entries of ``SECTIONS``.
+- ``sigkill``, ``truncations``, ``bitflips``: session files killed, cut and flipped
+  (``bench/faults_files.py``): seconds kept and lost after ``acq recover``, intact chunks kept
+  against intact chunks present.
 
-Run: ``.venv/bin/python bench/faults.py`` (``--mutations 10000`` by default; ``--seed``;
-``--sections mutated``). Figures are counts, not timings, so a loaded machine changes only
-the wall time printed beside them.
+Run: ``.venv/bin/python bench/faults.py`` (``--mutations 10000``, ``--kills 8``, ``--cuts 100``,
+``--flips 28`` by default; ``--kills 20`` for the full trial set; ``--seed``; ``--sections
+mutated sigkill``). Figures are counts, not timings, so a loaded machine changes only the wall
+time printed beside them (and, for the SIGKILL trials, how much a killed recorder had queued).
 """
 
 from __future__ import annotations
@@ -24,9 +26,11 @@ import argparse
 import json
 import logging
 import random
+import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from acquisition.clock import HostClock
@@ -50,6 +54,9 @@ from acquisition.drivers.rdt import (
     unpack_datagram,
 )
 from schemas.rig import NetFTSettings
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/ modules, run as a script
+import faults_files
 
 AFTER = 20
 """Genuine datagrams sent after each poison and checked for being kept."""
@@ -325,8 +332,11 @@ def mutated_section(args: argparse.Namespace) -> list[str]:
 
 SECTIONS: dict[str, Callable[[argparse.Namespace], list[str]]] = {
     "mutated": mutated_section,
+    "sigkill": faults_files.sigkill_section,
+    "truncations": faults_files.truncation_section,
+    "bitflips": faults_files.bitflip_section,
 }
-"""Section name → function printing it; SIGKILL, truncation and bit-flip sections go here."""
+"""Section name → function printing it, in the order they run."""
 
 
 def main() -> None:
@@ -334,7 +344,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--mutations", type=int, default=10_000, help="Inputs per parser.")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--sections", nargs="+", choices=sorted(SECTIONS), default=sorted(SECTIONS))
+    parser.add_argument("--sections", nargs="+", choices=list(SECTIONS), default=list(SECTIONS))
+    faults_files.add_arguments(parser)
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # confirmed restarts log one line each; not wanted here
     for name in args.sections:
