@@ -1,9 +1,9 @@
 """Building the columnar arrays (``sessions.arrays``) from a topic's stored messages.
 
-Each builder takes a topic's messages in log-time order, validates their JSON through the
-topic's model (``sessions.decode``) and stacks the fields into numpy arrays: NaN for a missing
-device time, -1 for a missing sequence or status, NaN padding for joint lists shorter than the
-widest one (e.g. a setpoint without velocities).
+Each builder takes a topic's messages in log-time order, validates their JSON against the
+topic's model (``sessions.decode``, read a field at a time) and stacks the fields into numpy
+arrays: NaN for a missing device time, -1 for a missing sequence or status, NaN padding for
+joint lists shorter than the widest one (e.g. a setpoint without velocities).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from sessions.arrays import (
     TwistArrays,
     WrenchArrays,
 )
+from sessions.decode import Columns, decode_columns
 from sessions.errors import SessionFormatError
 from sessions.records import ChunkMessage
 
@@ -67,8 +68,8 @@ def _ragged(rows: list[list[float]], width: int) -> F64:
     return out
 
 
-def _valid(msgs: Sequence[JointState | PoseSample | TwistSample | Jacobian]) -> Any:
-    return np.array([m.valid for m in msgs], dtype=np.bool_)
+def _valid(cols: Columns) -> Any:
+    return np.array(cols["valid"], dtype=np.bool_)
 
 
 class Assembler:
@@ -78,76 +79,76 @@ class Assembler:
         self.path = path
         self.by_topic = by_topic
 
-    def _decode(self, topic: str, model: type[Message]) -> tuple[I64, list[Any]]:
-        from sessions.decode import decode_messages
-
+    def _decode(self, topic: str, model: type[Message]) -> tuple[I64, Columns]:
         items = self.by_topic.get(topic, [])
-        return _times(items), decode_messages(self.path, topic, model, items)
+        return _times(items), decode_columns(self.path, topic, model, items)
 
     def wrench(self, topic: str) -> WrenchArrays:
         """A wrench topic (force sensor, dVRK estimate, simulated contact)."""
-        times, msgs = self._decode(topic, WrenchSample)
+        times, c = self._decode(topic, WrenchSample)
         return WrenchArrays(
             log_time_ns=times,
-            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
-            force_n=_vec([m.force_n for m in msgs], 3),
-            torque_nm=_vec([m.torque_nm for m in msgs], 3),
-            rdt_sequence=_int_or(m.rdt_sequence for m in msgs),
-            ft_sequence=_int_or(m.ft_sequence for m in msgs),
-            status=_int_or(m.status for m in msgs),
-            frame_id=str(msgs[0].frame_id) if msgs else "",
+            device_time_s=_nan_if_none(c["device_time_s"]),
+            force_n=_vec(c["force_n"], 3),
+            torque_nm=_vec(c["torque_nm"], 3),
+            rdt_sequence=_int_or(c["rdt_sequence"]),
+            ft_sequence=_int_or(c["ft_sequence"]),
+            status=_int_or(c["status"]),
+            frame_id=str(c.first("frame_id", "")),
         )
 
     def joints(self, topic: str) -> JointArrays:
         """A joint-state topic (arm or jaw, measured or setpoint)."""
-        times, msgs = self._decode(topic, JointState)
-        width = max((len(m.position) for m in msgs), default=0)
+        times, c = self._decode(topic, JointState)
+        position = c["position"]
+        width = max((len(p) for p in position), default=0)
         return JointArrays(
             log_time_ns=times,
-            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
-            position=_ragged([m.position for m in msgs], width),
-            velocity=_ragged([m.velocity for m in msgs], width),
-            effort=_ragged([m.effort for m in msgs], width),
-            valid=_valid(msgs),
-            names=tuple(msgs[0].name) if msgs else (),
+            device_time_s=_nan_if_none(c["device_time_s"]),
+            position=_ragged(position, width),
+            velocity=_ragged(c["velocity"], width),
+            effort=_ragged(c["effort"], width),
+            valid=_valid(c),
+            names=tuple(c.first("name", ())),
         )
 
     def pose(self, topic: str) -> PoseArrays:
         """The tool-tip pose topic."""
-        times, msgs = self._decode(topic, PoseSample)
+        times, c = self._decode(topic, PoseSample)
         return PoseArrays(
             log_time_ns=times,
-            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
-            position_m=_vec([m.position_m for m in msgs], 3),
-            orientation_xyzw=_vec([m.orientation_xyzw for m in msgs], 4),
-            valid=_valid(msgs),
+            device_time_s=_nan_if_none(c["device_time_s"]),
+            position_m=_vec(c["position_m"], 3),
+            orientation_xyzw=_vec(c["orientation_xyzw"], 4),
+            valid=_valid(c),
         )
 
     def twist(self, topic: str) -> TwistArrays:
         """The body-frame twist topic."""
-        times, msgs = self._decode(topic, TwistSample)
+        times, c = self._decode(topic, TwistSample)
         return TwistArrays(
             log_time_ns=times,
-            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
-            linear_mps=_vec([m.linear_mps for m in msgs], 3),
-            angular_radps=_vec([m.angular_radps for m in msgs], 3),
-            valid=_valid(msgs),
+            device_time_s=_nan_if_none(c["device_time_s"]),
+            linear_mps=_vec(c["linear_mps"], 3),
+            angular_radps=_vec(c["angular_radps"], 3),
+            valid=_valid(c),
         )
 
     def jacobian(self, topic: str) -> JacobianArrays:
         """The body Jacobian topic; every message must be 6×6."""
-        times, msgs = self._decode(topic, Jacobian)
-        for t, m in zip(times, msgs, strict=True):
-            if m.rows != 6 or m.cols != 6 or len(m.data) != 36:
+        times, c = self._decode(topic, Jacobian)
+        data = c["data"]
+        for t, rows, cols, values in zip(times, c["rows"], c["cols"], data, strict=True):
+            if rows != 6 or cols != 6 or len(values) != 36:
                 raise SessionFormatError(
                     f"{self.path}: topic {topic}, message at log time {t} ns: Jacobian is "
-                    f"{m.rows}x{m.cols} with {len(m.data)} values, expected 6x6 (36 values)"
+                    f"{rows}x{cols} with {len(values)} values, expected 6x6 (36 values)"
                 )
         return JacobianArrays(
             log_time_ns=times,
-            device_time_s=_nan_if_none(m.device_time_s for m in msgs),
-            data=_vec([m.data for m in msgs], 36).reshape(len(msgs), 6, 6),
-            valid=_valid(msgs),
+            device_time_s=_nan_if_none(c["device_time_s"]),
+            data=_vec(data, 36).reshape(len(data), 6, 6),
+            valid=_valid(c),
         )
 
     def camera(self, *, images: bool) -> CameraArrays:
@@ -157,11 +158,17 @@ class Assembler:
         items = self.by_topic.get(tp.CAMERA_IMAGE, [])
         info_items = self.by_topic.get(tp.CAMERA_FRAME_INFO, [])
         _info_times, infos = self._decode(tp.CAMERA_FRAME_INFO, FrameInfo)
-        by_key: dict[tuple[int, int], FrameInfo] = {}
-        by_seq: dict[int, FrameInfo] = {}
-        for it, fi in zip(info_items, infos, strict=True):
-            by_key[(it.log_time_ns, it.sequence)] = fi
-            by_seq.setdefault(it.sequence, fi)
+        info_index = infos["frame_index"]
+        info_device = infos["device_time_s"]
+        info_dropped = infos["dropped_before"]
+        info_width = infos["width"]
+        info_height = infos["height"]
+        info_encoding = infos["encoding"]
+        by_key: dict[tuple[int, int], int] = {}
+        by_seq: dict[int, int] = {}
+        for k, it in enumerate(info_items):
+            by_key[(it.log_time_ns, it.sequence)] = k
+            by_seq.setdefault(it.sequence, k)
         n = len(items)
         frame_index = np.empty(n, dtype=np.int64)
         device_time = np.full(n, np.nan)
@@ -171,20 +178,20 @@ class Assembler:
         formats: list[str] = []
         frames: list[bytes] = []
         for i, m in enumerate(items):
-            info = by_key.get((m.log_time_ns, m.sequence))
-            if info is None:
-                info = by_seq.get(m.sequence)
-            if info is None:
+            j = by_key.get((m.log_time_ns, m.sequence))
+            if j is None:
+                j = by_seq.get(m.sequence)
+            if j is None:
                 frame_index[i] = m.sequence
             else:
-                frame_index[i] = info.frame_index
-                dt = info.device_time_s
+                frame_index[i] = info_index[j]
+                dt = info_device[j]
                 device_time[i] = np.nan if dt is None else dt
-                dropped[i] = info.dropped_before
-                width[i] = info.width
-                height[i] = info.height
+                dropped[i] = info_dropped[j]
+                width[i] = info_width[j]
+                height[i] = info_height[j]
                 if not images:
-                    formats.append(info.encoding)
+                    formats.append(info_encoding[j])
             if images:
                 try:
                     msg = CompressedImage.FromString(m.data)
@@ -195,7 +202,7 @@ class Assembler:
                     ) from exc
                 formats.append(str(msg.format))
                 frames.append(bytes(msg.data))
-            elif info is None:
+            elif j is None:
                 formats.append("")
         return CameraArrays(
             log_time_ns=_times(items),

@@ -4,6 +4,13 @@ models are contract 1's schemas), camera images through Foxglove's protobuf.
 This is the one place a session file's JSON becomes Python objects: the reader's arrays,
 ``iter_decoded`` and inspection all decode here, so a message that breaks its schema is refused
 the same way everywhere, with the file, topic and log time in the error.
+
+Bulk decoding (``decode_columns``, the reader's arrays) validates a topic's messages in one
+``validate_json`` call against a typed dict *derived from the model* (``row_adapter``: each
+field's type and constraints, the model's ``extra`` setting), not into model instances: the
+checks are the model's, but building a model per message cost about as much as parsing the
+JSON (``bench/read.py``). Fields the message leaves out take the model's default
+(``Columns``). A model with validators of its own is validated through the model itself.
 """
 
 from __future__ import annotations
@@ -11,9 +18,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, NotRequired
 
-from pydantic import TypeAdapter, ValidationError
+from pydantic import ConfigDict, TypeAdapter, ValidationError
+from typing_extensions import TypedDict
 
 from schemas.messages import Message
 from sessions.errors import SessionFormatError
@@ -59,6 +67,87 @@ def decode_messages(
         for m in msgs:
             decode_message(path, topic, model, m)
         raise SessionFormatError(f"{path}: topic {topic}: messages do not decode") from None
+
+
+@cache
+def row_adapter(model: type[Message]) -> TypeAdapter[list[dict[str, Any]]]:
+    """A validator of ``[message, ...]`` JSON into dicts with the checks of ``model``'s fields.
+
+    Falls back to ``list[model]`` (then each model's fields as a dict) when the model has
+    validators beyond its fields' types and constraints, which a typed dict would not run.
+    """
+    decorators = model.__pydantic_decorators__
+    if any(
+        (
+            decorators.validators,
+            decorators.field_validators,
+            decorators.root_validators,
+            decorators.model_validators,
+        )
+    ):
+        return _ModelRows(model)  # type: ignore[return-value]
+    fields: dict[str, Any] = {}
+    for name, info in model.model_fields.items():
+        annotation: Any = info.annotation
+        if info.metadata:
+            annotation = Annotated[(annotation, *info.metadata)]
+        fields[info.alias or name] = annotation if info.is_required() else NotRequired[annotation]
+    make: Any = TypedDict
+    row: Any = make(f"{model.__name__}Row", fields)
+    row.__pydantic_config__ = ConfigDict(extra=model.model_config.get("extra") or "ignore")
+    adapter: TypeAdapter[list[dict[str, Any]]] = TypeAdapter(list[row])
+    return adapter
+
+
+class _ModelRows:
+    """``row_adapter``'s fallback: validate into the model, hand out each one's fields."""
+
+    def __init__(self, model: type[Message]) -> None:
+        self._adapter = _list_adapter(model)
+
+    def validate_json(self, data: bytes) -> list[dict[str, Any]]:
+        return [dict(m.__dict__) for m in self._adapter.validate_json(data)]
+
+
+class Columns:
+    """A topic's validated messages, read a field at a time (``columns["force_n"]``).
+
+    A field a message leaves out reads as the model's default (shared, not copied: read only).
+    """
+
+    def __init__(self, model: type[Message], rows: list[dict[str, Any]]) -> None:
+        self.model = model
+        self.rows = rows
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __getitem__(self, name: str) -> list[Any]:
+        info = self.model.model_fields[name]
+        if info.is_required():
+            return [r[name] for r in self.rows]
+        default = info.get_default(call_default_factory=True)
+        return [r.get(name, default) for r in self.rows]
+
+    def first(self, name: str, fallback: Any) -> Any:
+        """The first message's ``name`` (``fallback`` when there is none)."""
+        return self[name][0] if self.rows else fallback
+
+
+def decode_columns(
+    path: Path, topic: str, model: type[Message], msgs: Sequence[ChunkMessage]
+) -> Columns:
+    """Every message of ``msgs`` validated against ``model``'s fields, in one pass over their
+    JSON; on failure the messages are validated one by one to name the first bad one."""
+    if not msgs:
+        return Columns(model, [])
+    try:
+        rows = row_adapter(model).validate_json(b"[" + b",".join(m.data for m in msgs) + b"]")
+    except ValidationError:
+        for m in msgs:
+            decode_message(path, topic, model, m)
+        raise SessionFormatError(f"{path}: topic {topic}: messages do not decode") from None
+    return Columns(model, rows)
 
 
 def decode_image(data: bytes) -> tuple[str, bytes, int]:
