@@ -170,8 +170,7 @@ class SessionWriter:
             self._writer.flush()  # type: ignore[no-untyped-call]
             if self._fsync:
                 os.fsync(self._stream.fileno())
-            self._stream.flush()
-            self._good_end = self._stream.tell()
+            self._good_end = self._stream.tell()  # the library flushed the stream
         except OSError as exc:
             raise self._failed("writing", exc) from exc
         self._chunk_first_ns = None
