@@ -35,8 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # -- SIGKILL and recover -----------------------------------------------------------------------
-def _one_kill(folder: Path, rng: random.Random) -> tuple[float, float, float] | None:
-    """(recorded, kept, lost) seconds of one killed recording; None if it died before writing."""
+def _one_kill(folder: Path, rng: random.Random) -> tuple[float, float, float] | str:
+    """(recorded, kept, lost) seconds of one killed recording, or why nothing was kept."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-c", "from cli.app import main; main()", "record", "--simulated"]
     cmd += ["--clip", "C_M1_T1_01", "--out", str(folder), "--quiet", "--size", "160x90"]
@@ -53,13 +53,13 @@ def _one_kill(folder: Path, rng: random.Random) -> tuple[float, float, float] | 
     finally:
         proc.wait(30)
     if not partial.exists():
-        return None
+        return "killed before the file was opened"
     try:
         report = recover_session(partial, folder / "R.mcap")
-    except SessionError:
-        return None
+    except SessionError as exc:
+        return str(exc).replace(str(partial), "the .partial")
     if report.first_log_time_ns is None or report.last_log_time_ns is None:
-        return None
+        return "no message kept"
     recorded = (killed_ns - report.first_log_time_ns) / 1e9
     lost = (killed_ns - report.last_log_time_ns) / 1e9
     return recorded, report.kept_s, lost
@@ -70,14 +70,15 @@ def sigkill_section(args: argparse.Namespace) -> list[str]:
     rng = random.Random(args.seed)
     t0 = time.perf_counter()
     results = []
-    failed = 0
+    why: list[str] = []
     for i in range(args.kills):
         with tempfile.TemporaryDirectory(prefix="faults-kill-") as tmp:
             got = _one_kill(Path(tmp) / f"k{i}", rng)
-        if got is None:
-            failed += 1
+        if isinstance(got, str):
+            why.append(got)
         else:
             results.append(got)
+    failed = len(why)
     lines = [f"== SIGKILL and recover: {args.kills} kills of acq record --simulated =="]
     if results:
         recorded = sum(r[0] for r in results)
@@ -92,6 +93,7 @@ def sigkill_section(args: argparse.Namespace) -> list[str]:
         ]
     else:
         lines.append(f"no kill left a recoverable file ({failed} failed)")
+    lines += [f"not recoverable: {w}" for w in why]
     lines.append(f"wall time {time.perf_counter() - t0:.1f} s")
     return lines
 
