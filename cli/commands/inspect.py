@@ -39,6 +39,8 @@ def inspect(
                 f"[yellow]damaged file: kept {s.kept_messages} messages in {s.kept_chunks} whole "
                 f"chunks, {s.kept_seconds:.1f} s ({s.kept_bytes} of {s.file_bytes} bytes)"
             )
+            for skipped in s.skipped:
+                console.print(f"  skipped {skipped.describe()}", style="yellow", markup=False)
         console.print(
             f"clip {info.clip.name}: configuration {info.clip.configuration}, material "
             f"{info.clip.material}, tool {info.clip.tool}, condition {info.condition}; "
