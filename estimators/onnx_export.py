@@ -44,8 +44,6 @@ from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from estimators.data import (
-    IMAGENET_MEAN,
-    IMAGENET_STD,
     FrameDataset,
     Normalisation,
     SequenceDataset,
@@ -53,6 +51,7 @@ from estimators.data import (
     decode_png,
 )
 from estimators.errors import EstimatorError
+from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD
 from estimators.models import ModelKind
 from estimators.runs import LoadedRun, load_run, make_dataset
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
