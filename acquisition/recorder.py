@@ -13,6 +13,12 @@ The writer closes a chunk every ``FLUSH_SPAN_S`` of log or wall time, so a SIGKI
 loses at most about that (``acq recover`` makes the ``.partial`` file a session), and writes a
 ``RecorderStatus`` on ``/diagnostics`` once a second.
 
+Consumers beside the file (the live estimator, the Foxglove server) ``subscribe`` to the
+samples as received or to the messages as written (``acquisition.subscription``: bounded,
+drop-oldest, never blocking a recorder thread), ``publish`` messages of their own into the
+session (an estimate: written like a sample, dropped and counted if the writer queue is full),
+and add their counters to ``/diagnostics`` (``set_estimator_status``).
+
 A device that falls silent is reported (a warning, its ``silent_s``) while the others go on; it
 is written again as soon as it sends. A device that does not answer when the session starts
 stops the session before any file is made, naming the device and address. A write error (disk
@@ -27,8 +33,8 @@ import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager, suppress
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import AbstractContextManager, ExitStack, contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -38,10 +44,11 @@ from acquisition.clock import HostClock
 from acquisition.drivers.base import AnyDriver, Frame, Sample, driver_class
 from acquisition.encoding import ImageEncoding, encode_image
 from acquisition.errors import AcquisitionError, SessionExistsError, SessionWriteError
+from acquisition.subscription import Item, Subscription, Tap, Written
 from acquisition.writer import SessionWriter, partial_path, software_version
 from schemas import topics
 from schemas.conditions import ClipName
-from schemas.messages import FrameInfo, RecorderStatus, StreamStatus
+from schemas.messages import EstimatorStatus, FrameInfo, Message, RecorderStatus, StreamStatus
 from schemas.rig import RigConfig
 from schemas.session import CropBox, Pose, RigGeometry, SessionInfo, SimulationTruth
 
@@ -111,6 +118,14 @@ def default_geometry(rig: RigConfig) -> RigGeometry:
 class _Encoded:
     frame: Frame
     data: bytes
+
+
+@dataclass(frozen=True)
+class _Published:
+    topic: str
+    message: Message
+    log_time_ns: int
+    sequence: int
 
 
 _END = object()
@@ -213,6 +228,44 @@ class Recorder:
         self._start_s = 0.0
         self._stopped_s: float | None = None
         self._status_lock = threading.Lock()
+        self._subs: dict[Tap, list[Subscription[Item]]] = {"received": [], "written": []}
+        self._before_end: list[Callable[[], None]] = []
+        self._estimator_status: Callable[[], EstimatorStatus | None] | None = None
+        self.published_dropped = 0
+        """Published messages dropped because the writer queue was full."""
+
+    # -- consumers beside the file ---------------------------------------------------------------
+    def subscribe(self, tap: Tap, max_batches: int = 4096) -> Subscription[Item]:
+        """A bounded drop-oldest tap: ``received`` gets each driver read's batch (``Sample`` and
+        raw ``Frame``) as the reader hands it on; ``written`` gets what the writer wrote
+        (``Sample`` batches, then ``Written`` images, diagnostics and published messages).
+        Subscribe before ``start``; the subscriptions close when the session finishes."""
+        sub: Subscription[Item] = Subscription(tap, max_batches)
+        self._subs[tap].append(sub)
+        return sub
+
+    def publish(self, topic: str, message: Message, log_time_ns: int, sequence: int = 0) -> bool:
+        """Queue ``message`` for the session file on ``topic`` (any thread, never blocks);
+        False (and counted in ``published_dropped``) when the writer queue is full."""
+        try:
+            self._inbox.put_nowait((None, _Published(topic, message, log_time_ns, sequence)))
+        except queue.Full:
+            self.published_dropped += 1
+            return False
+        return True
+
+    def before_end(self, hook: Callable[[], None]) -> None:
+        """Call ``hook`` in ``finish`` once the readers have stopped and before the writer's
+        last message, so a consumer's final ``publish`` still reaches the file."""
+        self._before_end.append(hook)
+
+    def set_estimator_status(self, source: Callable[[], EstimatorStatus | None]) -> None:
+        """Where ``status()`` (and so ``/diagnostics``) takes the live estimator's counters."""
+        self._estimator_status = source
+
+    def _offer(self, tap: Tap, batch: list[Any]) -> None:
+        for sub in self._subs[tap]:
+            sub.offer(batch)
 
     # -- public --------------------------------------------------------------------------------
     @property
@@ -324,9 +377,14 @@ class Recorder:
             self._images.put(_END)
         for t in self._encoders:
             t.join()
+        for hook in self._before_end:
+            hook()
         self._inbox.put(_END)
         if self._writer_thread is not None:
             self._writer_thread.join()
+        for subs in self._subs.values():
+            for sub in subs:
+                sub.close()
         writer = self._writer
         elapsed = self.elapsed_s()
         status = self.status()
@@ -387,11 +445,13 @@ class Recorder:
                     )
                 )
         writer = self._writer
+        estimator = self._estimator_status() if self._estimator_status is not None else None
         return RecorderStatus(
             elapsed_s=self.elapsed_s(),
             file_size_bytes=writer.bytes_written if writer is not None else 0,
             streams=rows,
             warnings=warnings,
+            estimator=estimator,
         )
 
     @property
@@ -433,6 +493,8 @@ class Recorder:
                 continue
             if not items:
                 continue
+            if self._subs["received"]:
+                self._offer("received", items)
             samples = [x for x in items if isinstance(x, Sample)]
             if samples:
                 stream.add_pending(len(samples))
@@ -486,8 +548,7 @@ class Recorder:
                         self.status()  # notices silences and resumptions promptly
                     if time.monotonic() >= next_status:
                         next_status += 1.0
-                        writer.write(topics.DIAGNOSTICS, self._diagnostics(), self.clock.now_ns())
-                        self._count(topics.DIAGNOSTICS)
+                        self._write_diagnostics(writer)
             except SessionWriteError as exc:
                 if self._write_error is None:
                     self._write_error = exc
@@ -495,10 +556,17 @@ class Recorder:
                     self._stop.set()
         if self._write_error is None:
             try:
-                writer.write(topics.DIAGNOSTICS, self._diagnostics(), self.clock.now_ns())
-                self._count(topics.DIAGNOSTICS)
+                self._write_diagnostics(writer)
             except SessionWriteError as exc:
                 self._write_error = exc
+
+    def _write_diagnostics(self, writer: SessionWriter) -> None:
+        status = self._diagnostics()
+        now_ns = self.clock.now_ns()
+        writer.write(topics.DIAGNOSTICS, status, now_ns)
+        self._count(topics.DIAGNOSTICS)
+        if self._subs["written"]:
+            self._offer("written", [Written(topics.DIAGNOSTICS, now_ns, message=status)])
 
     def _diagnostics(self) -> RecorderStatus:
         """The status now, its warnings followed by the events since the last one written."""
@@ -511,8 +579,16 @@ class Recorder:
     def _count(self, topic: str) -> None:
         self._written[topic] = self._written.get(topic, 0) + 1
 
-    def _write_item(self, writer: SessionWriter, item: tuple[_Stream, Any]) -> None:
+    def _write_item(self, writer: SessionWriter, item: tuple[_Stream | None, Any]) -> None:
         stream, payload = item
+        if stream is None:
+            if self._write_error is None and isinstance(payload, _Published):
+                writer.write(payload.topic, payload.message, payload.log_time_ns, payload.sequence)
+                self._count(payload.topic)
+                if self._subs["written"]:
+                    w = Written(payload.topic, payload.log_time_ns, message=payload.message)
+                    self._offer("written", [w])
+            return
         if isinstance(payload, _Encoded):
             stream.add_pending(-1)
             if self._write_error is not None:
@@ -537,6 +613,16 @@ class Recorder:
             writer.write(topics.CAMERA_FRAME_INFO, info, f.host_time_ns, f.frame_index)
             self._count(topics.CAMERA_IMAGE)
             self._count(topics.CAMERA_FRAME_INFO)
+            if self._subs["written"]:
+                image = Written(
+                    topics.CAMERA_IMAGE,
+                    f.host_time_ns,
+                    image=payload.data,
+                    image_format=self.encoding,
+                    sequence=f.frame_index,
+                )
+                meta = Written(topics.CAMERA_FRAME_INFO, f.host_time_ns, message=info)
+                self._offer("written", [image, meta])
             return
         samples: list[Sample] = payload
         stream.add_pending(-len(samples))
@@ -545,6 +631,8 @@ class Recorder:
         for sample in samples:
             writer.write(sample.topic, sample.message, sample.host_time_ns, sample.sequence)
             self._count(sample.topic)
+        if self._subs["written"]:
+            self._offer("written", samples)
 
 
 def _lower_thread_priority(increment: int) -> None:
@@ -617,6 +705,7 @@ def record_session(
     handle_signals: bool = True,
     writer_factory: Callable[[Path, SessionInfo, float], SessionWriter] | None = None,
     extra_streams: Mapping[str, AnyDriver] | None = None,
+    attach: Sequence[Callable[[Recorder], AbstractContextManager[object]]] = (),
 ) -> RecordingResult:
     """Record one session of ``clip`` into ``out_dir/CLIP.mcap`` until ``duration_s`` passes,
     ``stop`` is set, SIGTERM or Ctrl-C.
@@ -625,6 +714,8 @@ def record_session(
     ``default_geometry(rig)`` (a placeholder for a real rig).
     ``on_tick`` is called about 4 times a second with the recorder (for a live display).
     ``extra_streams`` are recorded beside the rig's devices (a simulated rig's contact truth).
+    ``attach``: consumers beside the file (live estimator, Foxglove server), each a context
+    entered with the recorder before it starts (subscribe there) and left after it finished.
     """
     clock = clock or HostClock()
     path = session_path(out_dir, clip)
@@ -665,6 +756,18 @@ def record_session(
         writer_factory=writer_factory,
         stop=stop,
     )
+    with ExitStack() as consumers:
+        for consumer in attach:
+            consumers.enter_context(consumer(recorder))
+        return _record(recorder, duration_s, on_tick, handle_signals)
+
+
+def _record(
+    recorder: Recorder,
+    duration_s: float | None,
+    on_tick: Callable[[Recorder], None] | None,
+    handle_signals: bool,
+) -> RecordingResult:
     recorder.start()
     tick = (lambda: on_tick(recorder)) if on_tick is not None else None
     with stop_on_signals(recorder.stop_event) if handle_signals else _nothing():

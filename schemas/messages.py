@@ -115,6 +115,27 @@ class StreamStatus(BaseModel):
     silent_s: float = Field(default=0.0, ge=0.0, description="Time since the last sample.")
 
 
+class EstimatorStatus(BaseModel):
+    """The live force estimator's counters (``acq live``), carried in ``/diagnostics``.
+
+    Latency is from a frame's arrival at the host (its ``log_time``) to its estimate, s.
+    """
+
+    model: str = Field(description="Model kind and run, e.g. 'vs runs/vs'.")
+    runtime: str = Field(description="onnx, torch or bf16.")
+    frames: int = Field(ge=0, description="Camera frames the estimator was offered.")
+    estimated: int = Field(ge=0, description="Frames it wrote an estimate for.")
+    skipped: int = Field(ge=0, description="Frames passed over for a newer one (model slower).")
+    held: int = Field(
+        default=0, ge=0, description="Estimates whose state was held (no later robot sample)."
+    )
+    latency_p50_s: float | None = None
+    latency_p99_s: float | None = None
+    state_delay_s: float = Field(
+        ge=0.0, description="Longest wait for a robot sample after a frame's time, s."
+    )
+
+
 class RecorderStatus(Message):
     """The recorder's ``/diagnostics`` message, once a second."""
 
@@ -123,6 +144,38 @@ class RecorderStatus(Message):
     file_size_bytes: int = Field(ge=0)
     streams: list[StreamStatus]
     warnings: list[str] = Field(default_factory=list)
+    estimator: EstimatorStatus | None = Field(
+        default=None, description="The live estimator's counters (acq live only)."
+    )
+
+
+class ForceEstimate(Message):
+    """A force estimated live from one camera frame and the robot state at its time.
+
+    The message's ``log_time`` is when the estimate was made (host clock); ``frame_log_time_ns``
+    is the frame's arrival (its ``log_time`` on the camera topics), so
+    ``latency_s = log_time - frame_log_time_ns``. Force in N, sensor frame (the label's frame).
+    """
+
+    schema_name: ClassVar[str] = "forcekit.ForceEstimate"
+    frame_index: int = Field(ge=0, description="The camera's frame counter of the frame used.")
+    frame_log_time_ns: int = Field(description="Host arrival time of that frame, UNIX ns.")
+    frame_time_s: float = Field(
+        description="The frame's instant on the host clock (mapped, latency removed), s since "
+        "the session start: where the state was read."
+    )
+    model: str = Field(description="Model kind and run directory name, e.g. 'vs vs-run'.")
+    force_n: Vec3
+    latency_s: float = Field(ge=0.0, description="Frame arrival to estimate, s.")
+    skipped_before: int = Field(
+        default=0, ge=0, description="Frames passed over since the previous estimate."
+    )
+    state_held: bool = Field(
+        default=False, description="No robot sample after the frame's time yet: state held."
+    )
+    sensor_force_n: Vec3 | None = Field(
+        default=None, description="The force sensor's reading at the frame's time, if any, N."
+    )
 
 
 #: Every JSON message model, by MCAP schema name.
@@ -136,6 +189,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         Jacobian,
         FrameInfo,
         RecorderStatus,
+        ForceEstimate,
     )
 }
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from schemas.messages import (
     COMPRESSED_IMAGE_SCHEMA,
+    ForceEstimate,
     FrameInfo,
     Jacobian,
     JointState,
@@ -28,6 +29,7 @@ CAMERA_IMAGE = "/camera/left/image"
 CAMERA_FRAME_INFO = "/camera/left/frame_info"
 DIAGNOSTICS = "/diagnostics"
 SIM_CONTACT = "/simulation/contact_wrench"
+ESTIMATE = "/estimate/wrench"
 
 #: Metadata record names.
 SESSION_METADATA = "session"
@@ -62,6 +64,7 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(CAMERA_FRAME_INFO, FrameInfo.schema_name, 30.0, "camera"),
     TopicSpec(DIAGNOSTICS, RecorderStatus.schema_name, 1.0, "recorder", required=False),
     TopicSpec(SIM_CONTACT, WrenchSample.schema_name, 1000.0, "simulation", required=False),
+    TopicSpec(ESTIMATE, ForceEstimate.schema_name, 30.0, "estimator", required=False),
 )
 
 TOPIC_SPECS: dict[str, TopicSpec] = {spec.topic: spec for spec in TOPICS}
