@@ -72,13 +72,31 @@ class FramePrep:
     The crop is a view of the frame; ``cv2.resize`` writes the (1, S, S, 3) uint8 BGR batch
     straight into a buffer this object owns (area interpolation when shrinking, as the
     curator's). Returns that buffer: copy it to keep it past the next call.
+
+    ``box`` (x, y, width, height, recorded pixels): the session's tissue crop box, as curation
+    crops it; default a centred ``side`` square.
     """
 
-    def __init__(self, frame_width: int, frame_height: int, size: int, side: int = CROP_PX):
+    def __init__(
+        self,
+        frame_width: int,
+        frame_height: int,
+        size: int,
+        side: int = CROP_PX,
+        box: tuple[int, int, int, int] | None = None,
+    ):
         self.frame_shape = (frame_height, frame_width)
-        self.box = crop_box(frame_width, frame_height, side)
+        if box is None:
+            x0, y0, s = crop_box(frame_width, frame_height, side)
+            box = (x0, y0, s, s)
+        x0, y0, w, h = box
+        if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > frame_width or y0 + h > frame_height:
+            raise EstimatorError(
+                f"crop box {x0},{y0},{w},{h} does not fit a {frame_width}x{frame_height} frame"
+            )
+        self.box = box
         self.size = size
-        self.interp = cv2.INTER_AREA if self.box[2] > size else cv2.INTER_LINEAR
+        self.interp = cv2.INTER_AREA if max(w, h) > size else cv2.INTER_LINEAR
         self.out: U8 = np.zeros((1, size, size, 3), np.uint8)
 
     def __call__(self, frame_bgr: U8) -> U8:
@@ -87,8 +105,8 @@ class FramePrep:
                 f"frame {frame_bgr.shape} {frame_bgr.dtype}: expected uint8 "
                 f"({self.frame_shape[0]}, {self.frame_shape[1]}, 3) BGR"
             )
-        x0, y0, s = self.box
-        crop = frame_bgr[y0 : y0 + s, x0 : x0 + s]
+        x0, y0, w, h = self.box
+        crop = frame_bgr[y0 : y0 + h, x0 : x0 + w]
         cv2.resize(crop, (self.size, self.size), dst=self.out[0], interpolation=self.interp)
         return self.out
 
@@ -285,9 +303,10 @@ class VsPredictor:
         runtime: str = "auto",
         device: str = "cpu",
         stats: tuple[F32, F32, F32, F32] | None = None,
+        box: tuple[int, int, int, int] | None = None,
     ) -> None:
         self.runtime = resolve_runtime(runtime, device)
-        self.prep = FramePrep(frame_width, frame_height, image_size)
+        self.prep = FramePrep(frame_width, frame_height, image_size, box=box)
         mean_s, std_s, mean_f, std_f = stats or (
             np.zeros(N_STATE, np.float32),
             np.ones(N_STATE, np.float32),

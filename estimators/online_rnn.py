@@ -148,6 +148,7 @@ class RnnPredictor:
         runtime: str = "auto",
         device: str = "cpu",
         stats: tuple[F32, F32, F32, F32] | None = None,
+        box: tuple[int, int, int, int] | None = None,
     ) -> None:
         if mode not in ("window", "stream", "reencode") or seq_len < 1:
             raise EstimatorError(
@@ -155,7 +156,7 @@ class RnnPredictor:
             )
         self.runtime = resolve_runtime(runtime, device)
         self.mode = mode
-        self.prep = FramePrep(frame_width, frame_height, image_size)
+        self.prep = FramePrep(frame_width, frame_height, image_size, box=box)
         size = image_size
         net = net.eval()
         step = RecurrentStep(net).eval()

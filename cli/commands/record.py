@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
+from rich.console import Console, Group, RenderableType
 from rich.live import Live
 
 from cli.errors import domain_errors, fail
 
 if TYPE_CHECKING:
     from acquisition.fakes.faults import FaultPlan
+    from acquisition.recorder import Recorder, RecordingResult
 
 err_console = Console(stderr=True)
 
@@ -96,26 +100,84 @@ def record(
     size: Annotated[str, typer.Option("--size", help="Simulated camera WIDTHxHEIGHT.")] = "960x540",
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated clip.")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="No live display.")] = False,
+    foxglove: Annotated[
+        int | None,
+        typer.Option(
+            "--foxglove",
+            min=0,
+            help="Serve every live stream to Foxglove on ws://127.0.0.1:PORT (e.g. 8765).",
+        ),
+    ] = None,
 ) -> None:
     """Record one session (force sensor, PSM, camera) into OUT/CLIP.mcap until Ctrl-C,
     SIGTERM or --duration.
 
     Example: acq record --simulated --clip C_M1_T1_01 --duration 60 --out sessions/
     """
+    run_recording(
+        RecordOptions(
+            clip=clip,
+            out=out,
+            rig=rig,
+            duration=duration,
+            operator=operator,
+            notes=notes,
+            simulated=simulated,
+            encoding=encoding,
+            size=size,
+            seed=seed,
+            quiet=quiet,
+            foxglove=foxglove,
+        )
+    )
+
+
+@dataclass(frozen=True)
+class RecordOptions:
+    """``acq record``'s options (``acq live`` records with the same)."""
+
+    clip: str
+    out: Path
+    rig: Path | None = None
+    duration: float | None = None
+    operator: str = ""
+    notes: str = ""
+    simulated: bool = False
+    encoding: Encoding | None = None
+    size: str = "960x540"
+    seed: int = 0
+    quiet: bool = False
+    foxglove: int | None = None
+
+
+def run_recording(
+    opts: RecordOptions,
+    attach: Sequence[Callable[[Recorder], AbstractContextManager[object]]] = (),
+    panel: Callable[[], RenderableType | None] | None = None,
+) -> RecordingResult:
+    """Record one session as ``acq record`` does: the rig (or the simulated rig's fakes), the
+    live display and the summary. ``attach``: consumers beside the file
+    (``record_session``'s); ``panel``: more of the live display under the recorder's table."""
     from acquisition.clock import HostClock
     from acquisition.display import render_status
     from acquisition.drivers.base import AnyDriver
-    from acquisition.recorder import Recorder, ensure_no_session, record_session, session_path
+    from acquisition.recorder import ensure_no_session, record_session, session_path
     from schemas.conditions import ClipName
     from schemas.rig import RigConfig, load_rig_config
     from schemas.session import RigGeometry, SimulationTruth
 
+    consumers = list(attach)
+    if opts.foxglove is not None:
+        from acquisition.foxglove_server import FoxgloveBridge
+
+        bridge = FoxgloveBridge(port=opts.foxglove)
+        consumers.append(bridge.attach)
     with domain_errors():
-        clip_name = ClipName.parse(clip)
-        if rig is not None:
-            rig_config = load_rig_config(rig)
-            rig_toml = rig.read_bytes()
-        elif simulated:
+        clip_name = ClipName.parse(opts.clip)
+        if opts.rig is not None:
+            rig_config = load_rig_config(opts.rig)
+            rig_toml = opts.rig.read_bytes()
+        elif opts.simulated:
             from acquisition.fakes.rig import simulated_rig_config, simulated_rig_text
 
             rig_config = simulated_rig_config()
@@ -129,7 +191,9 @@ def record(
         def tick(recorder: Recorder) -> None:
             nonlocal shown
             if live is not None:
-                live.update(render_status(recorder.status(), recorder.path))
+                view = render_status(recorder.status(), recorder.path)
+                extra = panel() if panel is not None else None
+                live.update(view if extra is None else Group(view, extra))
                 events = recorder.events
                 for event in events[shown:]:  # silences, resumptions, notices: once each
                     live.console.print(f"  {event}")
@@ -141,27 +205,28 @@ def record(
             truth: SimulationTruth | None = None,
             clock: HostClock | None = None,
             extra: dict[str, AnyDriver] | None = None,
-        ) -> None:
+        ) -> RecordingResult:
             nonlocal live
-            live = None if quiet else Live(console=err_console, refresh_per_second=4)
+            live = None if opts.quiet else Live(console=err_console, refresh_per_second=4)
             if live is not None:
                 live.start()
             try:
                 result = record_session(
                     config,
                     clip=clip_name,
-                    out_dir=out,
-                    duration_s=duration,
-                    operator=operator,
-                    notes=notes,
+                    out_dir=opts.out,
+                    duration_s=opts.duration,
+                    operator=opts.operator,
+                    notes=opts.notes,
                     rig_toml=rig_toml,
-                    encoding=encoding.value if encoding is not None else None,
+                    encoding=opts.encoding.value if opts.encoding is not None else None,
                     on_tick=tick,
                     geometry=geometry,
                     simulated=truth is not None,
                     simulation_truth=truth,
                     clock=clock,
                     extra_streams=extra,
+                    attach=consumers,
                 )
             finally:
                 if live is not None:
@@ -175,25 +240,25 @@ def record(
                     f"  {s.stream}: received {s.received}, rejected {s.rejected}, "
                     f"dropped {s.dropped}"
                 )
+            return result
 
-        ensure_no_session(session_path(out, clip_name))  # before starting any fake
-        if simulated:
+        ensure_no_session(session_path(opts.out, clip_name))  # before starting any fake
+        if opts.simulated:
             from acquisition.fakes.rig import SimulatedRig
 
             simulated_rig = SimulatedRig.for_recording(
                 clip_name,
-                seed,
+                opts.seed,
                 rig_config,
-                _size(size),
-                duration_s=duration,
-                free_ports=rig is None,
+                _size(opts.size),
+                duration_s=opts.duration,
+                free_ports=opts.rig is None,
             )
             with simulated_rig as sim:
                 clock = HostClock()
                 extra = sim.recording_streams(clock)
-                run(sim.rig_config, sim.clip.geometry, sim.truth, clock, extra)
-        else:
-            run(rig_config)
+                return run(sim.rig_config, sim.clip.geometry, sim.truth, clock, extra)
+        return run(rig_config)
 
 
 def fake(

@@ -1,0 +1,88 @@
+"""A trained run as a live predictor: ``predict(frame_bgr, raw_state) → force (3,) N``.
+
+S, V and V+S through ``estimators.online.VsPredictor`` (S on eager torch: a small MLP that
+has no image input to export); the RNN through ``estimators.online_rnn.RnnPredictor`` over its
+trained window (``seq_len`` steps, cached encodings). Frames are cropped with the session's
+tissue box and resized to the run's input size in one step, as curation crops them; the run's
+ablation is applied to the raw state (the ablated features set to their training mean, which
+z-scores to the 0 the network was trained with).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from estimators.models import ModelKind
+from estimators.online import VsPredictor
+from estimators.online_rnn import RnnPredictor
+from estimators.runs import load_run
+from schemas.features import ABLATION_INDICES
+from schemas.session import SessionInfo
+
+F32 = npt.NDArray[np.float32]
+U8 = npt.NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class LivePredictor:
+    """What ``acq live`` runs per frame, and how it names it."""
+
+    predict: Callable[[U8, F32], F32]
+    prepare_state: Callable[[F32], F32]
+    label: str
+    """``KIND RUN_NAME``, e.g. ``vs vs-run``."""
+    runtime: str
+    image_size: int
+
+
+def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LivePredictor:
+    """Load ``run_dir`` (best checkpoint, CPU) for frames of the session ``info`` describes."""
+    run = load_run(Path(run_dir), device="cpu")
+    cfg = run.config.train.model
+    norm = run.normalisation
+    stats = (norm.state_mean, norm.state_std, norm.force_mean, norm.force_std)
+    geometry = info.rig
+    box_model = geometry.tissue_crop_box
+    box = (box_model.x, box_model.y, box_model.width, box_model.height)
+    dims = {
+        "frame_width": geometry.image_width,
+        "frame_height": geometry.image_height,
+        "image_size": cfg.image_size,
+    }
+    predictor: VsPredictor | RnnPredictor
+    if run.kind is ModelKind.RNN:
+        predictor = RnnPredictor(
+            run.model,
+            **dims,
+            mode="window",
+            seq_len=cfg.seq_len,
+            runtime=runtime,
+            stats=stats,
+            box=box,
+        )
+    else:
+        chosen = "torch" if run.kind is ModelKind.S else runtime
+        predictor = VsPredictor(run.model, **dims, runtime=chosen, stats=stats, box=box)
+    ablate = run.config.train.ablate
+    mean = norm.state_mean.astype(np.float32)
+    cols = list(ABLATION_INDICES[ablate]) if ablate is not None else []
+
+    def prepare(state: F32) -> F32:
+        if not cols:
+            return state
+        out = state.copy()
+        out[cols] = mean[cols]
+        return out
+
+    return LivePredictor(
+        predict=predictor,
+        prepare_state=prepare,
+        label=f"{run.kind.value} {run.name}",
+        runtime=predictor.runtime,
+        image_size=cfg.image_size,
+    )

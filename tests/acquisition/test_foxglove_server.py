@@ -1,0 +1,141 @@
+"""Foxglove while recording: a WebSocket client subscribes to the force and camera channels of
+a live simulated recording and decodes what it receives with the advertised schemas."""
+
+from __future__ import annotations
+
+import base64
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+import cv2
+import foxglove
+import jsonschema
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+from acquisition.fakes.rig import SimulatedRig
+from acquisition.foxglove_server import FoxgloveBridge
+from acquisition.recorder import Recorder, record_session
+from acquisition.subscription import Subscription
+from schemas import topics
+from schemas.messages import WrenchSample
+from tests.acquisition.test_recorder import CLIP, read_counts, tiny_rig
+from tests.acquisition.ws_client import FoxgloveClient, MessageData
+
+WANTED = (topics.FORCE, topics.CAMERA_IMAGE)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def sdk_runtime() -> None:
+    """The SDK starts one runtime per process (its socket pair lives until exit): start it
+    before the per-test leak check, so the check sees only what a test leaves behind."""
+    foxglove.start_server(port=0, context=foxglove.Context()).stop()
+
+
+def _collect(bridge: FoxgloveBridge, out: dict[str, Any], done: threading.Event) -> None:
+    """Connect, subscribe to the wanted topics as they are advertised, keep a few messages."""
+    try:
+        bridge.serving.wait(10)
+        with FoxgloveClient("127.0.0.1", bridge.bound_port) as client:
+            subscribed: dict[int, str] = {}
+            got: dict[str, list[bytes]] = {t: [] for t in WANTED}
+            while not all(len(v) >= 3 for v in got.values()):
+                msg = client.recv()
+                if isinstance(msg, str):
+                    for cid, ch in client.channels.items():
+                        if ch["topic"] in WANTED and ch["topic"] not in subscribed.values():
+                            sub_id = len(subscribed) + 1
+                            subscribed[sub_id] = ch["topic"]
+                            client.send_json(
+                                {
+                                    "op": "subscribe",
+                                    "subscriptions": [{"id": sub_id, "channelId": cid}],
+                                }
+                            )
+                elif isinstance(msg, MessageData) and msg.subscription_id in subscribed:
+                    got[subscribed[msg.subscription_id]].append(msg.payload)
+            out["channels"] = {ch["topic"]: ch for ch in client.channels.values()}
+            out["messages"] = got
+    except Exception as exc:  # reported by the test
+        out["error"] = repr(exc)
+    finally:
+        done.set()
+
+
+def _protobuf_class(channel: dict[str, Any]) -> Any:
+    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
+
+def test_client_receives_force_and_camera_decoded_by_advertised_schemas(tmp_path: Path) -> None:
+    bridge = FoxgloveBridge(port=0)
+    out: dict[str, Any] = {}
+    done = threading.Event()
+    client = threading.Thread(target=_collect, args=(bridge, out, done), daemon=True)
+    client.start()
+
+    def stop_when_done(recorder: Recorder) -> Any:
+        threading.Thread(
+            target=lambda: (done.wait(20), recorder.stop_event.set()), daemon=True
+        ).start()
+        return _Nothing()
+
+    with SimulatedRig(CLIP, 7, tiny_rig(), (160, 90), free_ports=True, clip_seconds=2.0) as sim:
+        result = record_session(
+            sim.rig_config,
+            clip=CLIP,
+            out_dir=tmp_path,
+            duration_s=20.0,
+            geometry=sim.clip.geometry,
+            simulated=True,
+            simulation_truth=sim.truth,
+            handle_signals=False,
+            attach=[bridge.attach, stop_when_done],
+        )
+    client.join(5)
+    assert "error" not in out, out.get("error")
+    channels = out["channels"]
+    force_ch = channels[topics.FORCE]
+    assert force_ch["encoding"] == "json" and force_ch["schemaEncoding"] == "jsonschema"
+    assert force_ch["schemaName"] == WrenchSample.schema_name
+    schema = json.loads(force_ch["schema"])
+    for payload in out["messages"][topics.FORCE]:
+        doc = json.loads(payload)
+        jsonschema.validate(doc, schema)
+        WrenchSample.model_validate(doc)
+    cam_ch = channels[topics.CAMERA_IMAGE]
+    assert cam_ch["encoding"] == "protobuf" and cam_ch["schemaName"] == "foxglove.CompressedImage"
+    image_cls = _protobuf_class(cam_ch)
+    for payload in out["messages"][topics.CAMERA_IMAGE]:
+        img = image_cls.FromString(payload)
+        assert img.format == "png"
+        frame = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_COLOR)
+        assert frame.shape == (90, 160, 3)
+    # the viewer's tap never cost the session a sample
+    assert all(s.dropped == 0 for s in result.streams)
+    assert read_counts(result.path) == result.written
+
+
+class _Nothing:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+def test_subscription_drops_oldest_and_counts() -> None:
+    sub: Subscription[int] = Subscription("written", max_batches=3)
+    for i in range(5):
+        sub.offer([i, i])
+    assert [list(b) for b in sub.take(0)] == [[2, 2], [3, 3], [4, 4]]
+    assert (sub.dropped_batches, sub.dropped_items, sub.offered_batches) == (2, 4, 5)
+    sub.close()
+    sub.offer([9])
+    assert sub.take(1.0) == [] and sub.closed
