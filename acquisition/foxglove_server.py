@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import foxglove
+from foxglove.websocket import WebSocketServer
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap_protobuf.schema import build_file_descriptor_set
 
@@ -55,7 +56,7 @@ class FoxgloveBridge:
         self.sent = 0
         self._context = foxglove.Context()
         self._channels: dict[str, foxglove.Channel] = {}
-        self._server: foxglove.WebSocketServer | None = None
+        self._server: WebSocketServer | None = None
         self._sub: Subscription[Item] | None = None
         self._thread: threading.Thread | None = None
         self.serving = threading.Event()

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from estimators.data import load_info
+from estimators.errors import EstimatorError
 from estimators.models import ModelKind
 from estimators.online import VsPredictor
 from estimators.online_rnn import RnnPredictor
@@ -49,16 +51,15 @@ def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LiveP
     geometry = info.rig
     box_model = geometry.tissue_crop_box
     box = (box_model.x, box_model.y, box_model.width, box_model.height)
-    dims = {
-        "frame_width": geometry.image_width,
-        "frame_height": geometry.image_height,
-        "image_size": cfg.image_size,
-    }
+    size = cfg.image_size or _curated_side(run.config.dataset.root, box)
+    width, height = geometry.image_width, geometry.image_height
     predictor: VsPredictor | RnnPredictor
     if run.kind is ModelKind.RNN:
         predictor = RnnPredictor(
             run.model,
-            **dims,
+            frame_width=width,
+            frame_height=height,
+            image_size=size,
             mode="window",
             seq_len=cfg.seq_len,
             runtime=runtime,
@@ -67,7 +68,15 @@ def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LiveP
         )
     else:
         chosen = "torch" if run.kind is ModelKind.S else runtime
-        predictor = VsPredictor(run.model, **dims, runtime=chosen, stats=stats, box=box)
+        predictor = VsPredictor(
+            run.model,
+            frame_width=width,
+            frame_height=height,
+            image_size=size,
+            runtime=chosen,
+            stats=stats,
+            box=box,
+        )
     ablate = run.config.train.ablate
     mean = norm.state_mean.astype(np.float32)
     cols = list(ABLATION_INDICES[ablate]) if ablate is not None else []
@@ -84,5 +93,17 @@ def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LiveP
         prepare_state=prepare,
         label=f"{run.kind.value} {run.name}",
         runtime=predictor.runtime,
-        image_size=cfg.image_size,
+        image_size=size,
     )
+
+
+def _curated_side(dataset_root: str, box: tuple[int, int, int, int]) -> int:
+    """The side a run without its own input size was trained at: its dataset's image size
+    (``info.json``), else the crop box's larger side (curated without resizing)."""
+    try:
+        info = load_info(Path(dataset_root))
+    except (EstimatorError, OSError):  # the dataset is not on this machine
+        return max(box[2], box[3])
+    if info.image_size is not None:
+        return int(max(info.image_size))
+    return max(box[2], box[3])

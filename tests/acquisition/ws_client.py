@@ -1,14 +1,15 @@
 """A minimal Foxglove WebSocket client over the standard library (tests only).
 
 RFC 6455 client framing (masked frames out, unmasked in, no extensions) and the Foxglove
-WebSocket protocol v1 (``foxglove.sdk.v1``, formerly ``foxglove.websocket.v1``): JSON text ops (``serverInfo``,
-``advertise``, ``subscribe``) and binary ``messageData`` (opcode 1: subscription id u32,
-receive time u64, payload).
+WebSocket protocol (``foxglove.sdk.v1``, formerly ``foxglove.websocket.v1``): JSON text ops
+(``serverInfo``, ``advertise``, ``subscribe``) and binary ``messageData`` (opcode 1:
+subscription id u32, receive time u64, payload).
 """
 
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import socket
@@ -56,10 +57,8 @@ class FoxgloveClient:
 
     def close(self) -> None:
         """Send a close frame and close the socket."""
-        try:
+        with contextlib.suppress(OSError):
             self._send(0x8, b"")
-        except OSError:
-            pass
         self.sock.close()
 
     def __enter__(self) -> FoxgloveClient:
