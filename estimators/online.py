@@ -257,11 +257,14 @@ def make_infer(
     outputs: list[str],
     runtime: str,
     device: torch.device | None = None,
+    threads: int | None = None,
 ) -> Infer:
     """``module`` as a function of numpy arrays shaped like ``examples``, on a *resolved*
-    runtime (:func:`resolve_runtime`): ``torch``, ``onnx`` or ``bf16``."""
+    runtime (:func:`resolve_runtime`): ``torch``, ``onnx`` or ``bf16``. ``threads``: ONNX
+    Runtime's intra-op threads (default: this process's cores; 1 runs on the caller's thread,
+    so the caller's scheduling priority applies to the model too)."""
     if runtime == "onnx":
-        return _onnx_infer(module, examples, inputs, outputs)
+        return _onnx_infer(module, examples, inputs, outputs, threads)
     if runtime == "bf16":
         return _bf16_infer(module, examples)
     if runtime == "torch":
@@ -304,6 +307,7 @@ class VsPredictor:
         device: str = "cpu",
         stats: tuple[F32, F32, F32, F32] | None = None,
         box: tuple[int, int, int, int] | None = None,
+        threads: int | None = None,
     ) -> None:
         self.runtime = resolve_runtime(runtime, device)
         self.prep = FramePrep(frame_width, frame_height, image_size, box=box)
@@ -323,6 +327,7 @@ class VsPredictor:
             ["force"],
             self.runtime,
             torch.device(device),
+            threads,
         )
 
     def __call__(self, frame_bgr: U8, state: F32) -> F32:

@@ -149,6 +149,7 @@ class RnnPredictor:
         device: str = "cpu",
         stats: tuple[F32, F32, F32, F32] | None = None,
         box: tuple[int, int, int, int] | None = None,
+        threads: int | None = None,
     ) -> None:
         if mode not in ("window", "stream", "reencode") or seq_len < 1:
             raise EstimatorError(
@@ -176,18 +177,22 @@ class RnnPredictor:
         rt = self.runtime
         if mode == "stream":
             ins, outs = ["image", "state", "h", "c"], ["force", "h_out", "c_out"]
-            self.infers = [make_infer(step, (img0, st0, h0, h0), ins, outs, rt, dev)]
+            self.infers = [make_infer(step, (img0, st0, h0, h0), ins, outs, rt, dev, threads)]
         elif mode == "window":
             window0 = np.zeros((1, seq_len, enc_width + N_STATE), np.float32)
             self.infers = [
-                make_infer(RecurrentEncoder(net), (img0,), ["image"], ["encoding"], rt, dev),
-                make_infer(RecurrentHead(net), (window0,), ["steps"], ["force"], rt, dev),
+                make_infer(
+                    RecurrentEncoder(net), (img0,), ["image"], ["encoding"], rt, dev, threads
+                ),
+                make_infer(RecurrentHead(net), (window0,), ["steps"], ["force"], rt, dev, threads),
             ]
         else:
             seq_images0 = np.zeros((1, seq_len, 3, size, size), np.float32)
             seq_states0 = np.zeros((1, seq_len, N_STATE), np.float32)
             ins = ["images", "states"]
-            self.infers = [make_infer(net, (seq_images0, seq_states0), ins, ["force"], rt, dev)]
+            self.infers = [
+                make_infer(net, (seq_images0, seq_states0), ins, ["force"], rt, dev, threads)
+            ]
         self.size = size
         self.space_time = SpaceTime(size)
         self.carry = [h0.copy(), h0.copy()]

@@ -45,6 +45,15 @@ def live(
             "held at the latest samples, ms.",
         ),
     ] = 10.0,
+    threads: Annotated[
+        int,
+        typer.Option(
+            "--model-threads",
+            min=0,
+            help="CPU threads of the model (1: on the estimator's own low-priority thread; "
+            "0: all cores).",
+        ),
+    ] = 1,
     foxglove: Annotated[
         int | None,
         typer.Option("--foxglove", min=0, help="Serve the live streams to Foxglove on PORT."),
@@ -72,7 +81,7 @@ def live(
         from cli.live.engine import LiveEstimator
         from cli.live.predictor import load_live_predictor
 
-        loaded = load_live_predictor(run, recorder.info, runtime)
+        loaded = load_live_predictor(run, recorder.info, runtime, threads or None)
         est = LiveEstimator(
             loaded.predict,
             model=loaded.label,

@@ -13,6 +13,7 @@ Latency is measured from the frame's arrival (its receive time) to the estimate.
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -35,10 +36,24 @@ Predict = Callable[[U8, F32], F32]
 
 #: Default bound on waiting for a robot sample after a frame's instant, s (two PSM periods).
 STATE_DELAY_S = 0.010
+#: How much nicer than the recorder's readers and writer the estimator runs (its encoders run
+#: 5 nicer): on a machine short of CPU, estimates are skipped before anything recorded is lost.
+ESTIMATOR_NICENESS = 10
 #: How long the thread waits for input per turn when idle, s.
 POLL_S = 0.05
 #: Batches the subscription holds before dropping the oldest (a few seconds of every stream).
 SUBSCRIPTION_BATCHES = 8192
+
+
+def lower_thread_priority(increment: int) -> None:
+    """Raise the calling thread's niceness by ``increment`` (Linux schedules threads one by
+    one; threads it starts inherit it). Best effort elsewhere."""
+    try:
+        tid = threading.get_native_id()
+        current = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(current + increment, 19))
+    except (OSError, AttributeError):
+        pass
 
 
 @dataclass
@@ -81,12 +96,14 @@ class LiveEstimator:
         runtime: str,
         state_delay_s: float = STATE_DELAY_S,
         prepare_state: Callable[[F32], F32] | None = None,
+        niceness: int = ESTIMATOR_NICENESS,
     ) -> None:
         self.predict = predict
         self.model = model
         self.runtime = runtime
         self.state_delay_s = state_delay_s
         self.prepare_state = prepare_state
+        self.niceness = niceness
         self.frames = 0
         self.estimated = 0
         self.skipped = 0
@@ -162,6 +179,7 @@ class LiveEstimator:
         sub, state = self._sub, self._state
         if sub is None or state is None:
             return
+        lower_thread_priority(self.niceness)
         pending: tuple[Frame, float] | None = None
         skipped_since = 0
         while True:

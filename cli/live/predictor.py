@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+import torch
 
 from estimators.data import load_info
 from estimators.errors import EstimatorError
@@ -28,6 +29,9 @@ from schemas.session import SessionInfo
 
 F32 = npt.NDArray[np.float32]
 U8 = npt.NDArray[np.uint8]
+
+#: Calls on a blank frame before recording (S, V, V+S; the RNN keeps state between calls).
+WARM_UP_CALLS = 2
 
 
 @dataclass(frozen=True)
@@ -42,9 +46,18 @@ class LivePredictor:
     image_size: int
 
 
-def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LivePredictor:
-    """Load ``run_dir`` (best checkpoint, CPU) for frames of the session ``info`` describes."""
+def load_live_predictor(
+    run_dir: Path, info: SessionInfo, runtime: str, threads: int | None = 1
+) -> LivePredictor:
+    """Load ``run_dir`` (best checkpoint, CPU) for frames of the session ``info`` describes.
+
+    ``threads``: the model's CPU threads (ONNX Runtime intra-op, torch's pool); 1 (default)
+    runs it on the estimator's own thread, which runs at a lower priority than the recorder's,
+    so on a machine short of cores the model yields to recording. None: all cores.
+    """
     run = load_run(Path(run_dir), device="cpu")
+    if threads is not None:
+        torch.set_num_threads(threads)
     cfg = run.config.train.model
     norm = run.normalisation
     stats = (norm.state_mean, norm.state_std, norm.force_mean, norm.force_std)
@@ -65,6 +78,7 @@ def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LiveP
             runtime=runtime,
             stats=stats,
             box=box,
+            threads=threads,
         )
     else:
         chosen = "torch" if run.kind is ModelKind.S else runtime
@@ -76,7 +90,11 @@ def load_live_predictor(run_dir: Path, info: SessionInfo, runtime: str) -> LiveP
             runtime=chosen,
             stats=stats,
             box=box,
+            threads=threads,
         )
+        blank = np.zeros((height, width, 3), np.uint8)
+        for _ in range(WARM_UP_CALLS):  # first calls allocate and plan: before the first frame
+            predictor(blank, np.asarray(norm.state_mean, np.float32))
     ablate = run.config.train.ablate
     mean = norm.state_mean.astype(np.float32)
     cols = list(ABLATION_INDICES[ablate]) if ablate is not None else []

@@ -21,7 +21,7 @@ from acquisition.foxglove_server import FoxgloveBridge
 from acquisition.recorder import Recorder, record_session
 from acquisition.subscription import Subscription
 from schemas import topics
-from schemas.messages import WrenchSample
+from schemas.messages import MESSAGE_TYPES, WrenchSample
 from tests.acquisition.test_recorder import CLIP, read_counts, tiny_rig
 from tests.acquisition.ws_client import FoxgloveClient, MessageData
 
@@ -139,3 +139,25 @@ def test_subscription_drops_oldest_and_counts() -> None:
     sub.close()
     sub.offer([9])
     assert sub.take(1.0) == [] and sub.closed
+
+
+def test_shipped_layout_names_topics_and_fields_of_the_session() -> None:
+    layout_path = Path(__file__).parents[2] / "acquisition" / "rigs" / "foxglove-layout.json"
+    layout = json.loads(layout_path.read_text())
+    configs = layout["configById"]
+    kinds = {key.split("!")[0] for key in configs}
+    assert {"Image", "Plot", "RawMessages"} <= kinds
+    seen: set[str] = set()
+    for key, config in configs.items():
+        refs = [p["value"] for p in config.get("paths", [])]
+        refs += [config["topicPath"]] if "topicPath" in config else []
+        refs += [config["imageMode"]["imageTopic"]] if "imageMode" in config else []
+        for ref in refs:
+            topic, _, field = ref.partition(".")
+            assert topic in topics.TOPIC_SPECS, (key, ref)
+            seen.add(topic)
+            name = topics.TOPIC_SPECS[topic].schema_name
+            if field:
+                model = MESSAGE_TYPES[name]
+                assert field.split("[")[0] in model.model_fields, (key, ref)
+    assert {topics.FORCE, topics.ESTIMATE, topics.CAMERA_IMAGE, topics.DIAGNOSTICS} <= seen

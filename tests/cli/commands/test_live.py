@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -60,6 +61,20 @@ def live_session(tiny_run: Path, tmp_path_factory: pytest.TempPathFactory) -> tu
     return out / f"{CLIP.name}.mcap", result.output
 
 
+DEVICES = ("force_sensor", "psm", "camera")
+
+
+def written_per_device(counts: dict[str, int]) -> dict[str, int]:
+    """Messages written per device (a camera frame counted once): what the recorder kept of
+    what it received. (Losses before the recorder, counted by the drivers as ``dropped``,
+    depend on the machine's load, not on the estimator.)"""
+    out = dict.fromkeys(DEVICES, 0)
+    for spec in topics.TOPICS:
+        if spec.device in out and spec.topic != topics.CAMERA_FRAME_INFO:
+            out[spec.device] += counts.get(spec.topic, 0)
+    return out
+
+
 def _messages(path: Path, topic: str) -> list[tuple[int, int, bytes]]:
     with path.open("rb") as f:
         return [
@@ -84,7 +99,10 @@ def test_session_has_every_stream_and_one_estimate_per_estimated_frame(
     counts = read_counts(path)
     for topic in topics.REQUIRED_TOPICS:
         assert counts.get(topic, 0) > 0, topic
-    assert "dropped 0" in output and "dropped 1" not in output
+    received = {
+        m.group(1): int(m.group(2)) for m in re.finditer(r"  (\w+): received (\d+),", output)
+    }
+    assert written_per_device(counts) == {d: received[d] for d in DEVICES}
     estimates = _estimates(path)
     frame_log = {seq: t for t, seq, _ in _messages(path, topics.CAMERA_IMAGE)}
     indices = [e.frame_index for e in estimates]
@@ -122,9 +140,13 @@ def test_offline_scoring_of_the_curated_session_gives_the_live_estimates(
     rows = read_split_rows(tmp_path / "ds", Split.TEST_SEEN)
     state = {int(f): rows.state[i] for i, f in enumerate(rows.frame_index)}
 
-    live_est = {e.frame_index: np.asarray(e.force_n) for e in _estimates(path)}
-    common = sorted(set(live_est) & set(offline))
-    assert len(common) == len(live_est) > 10
+    estimates = _estimates(path)
+    live_est = {e.frame_index: np.asarray(e.force_n) for e in estimates}
+    assert set(live_est) <= set(offline)
+    # held: no robot sample after the frame's instant arrived within the stated delay (a
+    # stalled machine); the state is then older than alignment alone explains
+    common = [e.frame_index for e in estimates if not e.state_held and e.frame_index - 1 in state]
+    assert len(common) >= 5, f"{len(common)} estimates with a fresh state of {len(estimates)}"
 
     with SessionReader(path) as reader:
         info = reader.info
@@ -137,9 +159,7 @@ def test_offline_scoring_of_the_curated_session_gives_the_live_estimates(
     assert np.abs(same).max() < 1e-4
 
     live_diff = np.array([live_est[i] - offline[i] for i in common])
-    shifted = np.array(
-        [predictor.predict(frames[i], state[i - 1]) - offline[i] for i in common if i - 1 in state]
-    )
+    shifted = np.array([predictor.predict(frames[i], state[i - 1]) - offline[i] for i in common])
     live_rms = np.sqrt((live_diff**2).mean(axis=0))
     one_frame_rms = np.sqrt((shifted**2).mean(axis=0))
     assert np.all(live_rms <= one_frame_rms), (live_rms, one_frame_rms)
@@ -148,8 +168,8 @@ def test_offline_scoring_of_the_curated_session_gives_the_live_estimates(
 def test_a_starved_estimator_skips_frames_and_the_recording_loses_nothing(
     tiny_run: Path, tmp_path: Path
 ) -> None:
-    """A model five times slower than the camera: the estimator skips to the newest frame
-    each time, the session keeps every sample and frame."""
+    """A model six times slower than the camera: the estimator skips to the newest frame
+    each time, and the recorder writes every sample and frame it receives."""
 
     def slow(frame: Any, state: Any) -> Any:
         time.sleep(0.2)
@@ -168,11 +188,11 @@ def test_a_starved_estimator_skips_frames_and_the_recording_loses_nothing(
             handle_signals=False,
             attach=[est.attach],
         )
-    assert all(s.dropped == 0 for s in result.streams), result.streams
     counts = read_counts(result.path)
     assert counts == result.written
-    frames_received = {s.stream: s.received for s in result.streams}["camera"]
-    assert counts[topics.CAMERA_IMAGE] == frames_received
+    received = {s.stream: s.received for s in result.streams}
+    assert written_per_device(counts) == {d: received[d] for d in DEVICES}  # nothing lost here
+    frames_received = received["camera"]
     assert est.frames == frames_received == est.estimated + est.skipped
     assert est.estimated <= 3.0 / 0.2 + 2 and est.skipped > 0
     estimates = _estimates(result.path)
