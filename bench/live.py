@@ -10,7 +10,8 @@ at 960×540, PNG level 1):
    skipped, and frame-arrival → estimate latency p50/p99.
 
 The machine's load average is printed before and after: on a shared machine every figure
-depends on it. Run: ``.venv/bin/python bench/live.py --run runs/vs --seconds 30``.
+depends on it. Run: ``.venv/bin/python -P bench/live.py --run runs/vs --seconds 30`` (``-P``:
+so that ``bench/estimators.py`` does not shadow the ``estimators`` package).
 """
 
 from __future__ import annotations

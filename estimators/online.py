@@ -243,8 +243,12 @@ def _onnx_infer(
         providers=["CPUExecutionProvider"],
     )
 
+    # The exporter drops inputs the graph never reads (V's state): feed only what it kept.
+    kept = {i.name for i in session.get_inputs()}
+
     def run(*arrays: npt.NDArray[np.generic]) -> list[F32]:
-        outs = session.run(None, dict(zip(inputs, arrays, strict=True)))
+        feed = {n: a for n, a in zip(inputs, arrays, strict=True) if n in kept}
+        outs = session.run(None, feed)
         return [np.asarray(o, dtype=np.float32) for o in outs]
 
     return run

@@ -34,3 +34,26 @@ def train_tiny_vs(root: Path) -> Path:
         workers=0,
     )
     return train(config, show_progress=False).run_dir
+
+
+def train_tiny(root: Path, kind: ModelKind, ablate: str | None = None) -> Path:
+    """``root/KIND``: a run of ``kind`` trained for one step (RNN over 4-step windows)."""
+    torch.set_num_threads(1)
+    dataset = root / "dataset"
+    if not dataset.exists():
+        make_tiny_dataset(dataset, TinySpec())
+    config = TrainConfig(
+        dataset=str(dataset),
+        out=str(root / kind.value),
+        model=ModelConfig(
+            kind=kind, backbone="resnet18", backbone_width=8, image_size=IMAGE_PX, seq_len=4
+        ),
+        epochs=1,
+        max_steps=1,
+        batch_size=4,
+        lr=1e-3,
+        device="cpu",
+        workers=0,
+        ablate=ablate,  # type: ignore[arg-type]
+    )
+    return train(config, show_progress=False).run_dir
