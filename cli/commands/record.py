@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
-from contextlib import AbstractContextManager
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -171,7 +171,17 @@ def run_recording(
         from acquisition.foxglove_server import FoxgloveBridge
 
         bridge = FoxgloveBridge(port=opts.foxglove)
-        consumers.append(bridge.attach)
+
+        @contextmanager
+        def serve(recorder: Recorder) -> Iterator[object]:
+            with bridge.attach(recorder):
+                err_console.print(
+                    f"Foxglove: ws://{bridge.host}:{bridge.bound_port} "
+                    "(layout: acquisition/rigs/foxglove-layout.json)"
+                )
+                yield bridge
+
+        consumers.append(serve)
     with domain_errors():
         clip_name = ClipName.parse(opts.clip)
         if opts.rig is not None:

@@ -161,3 +161,19 @@ def test_shipped_layout_names_topics_and_fields_of_the_session() -> None:
                 model = MESSAGE_TYPES[name]
                 assert field.split("[")[0] in model.model_fields, (key, ref)
     assert {topics.FORCE, topics.ESTIMATE, topics.CAMERA_IMAGE, topics.DIAGNOSTICS} <= seen
+
+
+def test_acq_record_foxglove_serves_and_says_where(tmp_path: Path) -> None:
+    import typer
+    from typer.testing import CliRunner
+
+    from cli.commands import record
+
+    app = typer.Typer()
+    record.register(app)
+    args = ["record", "--simulated", "--clip", CLIP.name, "--duration", "1.0", "--quiet"]
+    args += ["--out", str(tmp_path), "--size", "160x90", "--foxglove", "0"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "Foxglove: ws://127.0.0.1:" in result.output
+    assert (tmp_path / f"{CLIP.name}.mcap").exists()

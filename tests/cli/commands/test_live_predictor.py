@@ -59,3 +59,21 @@ def test_each_kind_predicts_a_force_per_frame(root: Path, kind: ModelKind) -> No
         mean = load_run(run_dir, device="cpu").normalisation.state_mean
         np.testing.assert_array_equal(prepared[cols], mean[cols])
         assert np.all(np.delete(prepared, cols) == 1.0)
+
+
+def test_live_panel_shows_estimate_sensor_error_and_counts() -> None:
+    from rich.console import Console
+
+    from cli.live.display import render_estimate
+    from cli.live.engine import LiveEstimator
+
+    est = LiveEstimator(lambda f, s: np.zeros(3, np.float32), model="vs run", runtime="onnx")
+    est.frames, est.estimated, est.skipped = 10, 8, 2
+    est.latencies_s = [0.02, 0.03, 0.04]
+    est.errors.add(np.array([1.0, 2.0, 3.0], np.float32), np.array([1.5, 2.0, 2.0], np.float32))
+    console = Console(width=120, record=True)
+    console.print(render_estimate(est))
+    text = console.export_text()
+    assert "+1.000" in text and "+1.500" in text  # estimate beside the sensor
+    assert "+0.500" in text and "+1.000" in text  # RMSE per axis
+    assert "8/10 estimated, 2 skipped" in text and "p50 30.0 ms" in text
