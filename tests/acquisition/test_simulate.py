@@ -41,8 +41,8 @@ def test_every_topic_at_its_nominal_rate(session: Path) -> None:
         for cid, n in summary.statistics.channel_message_counts.items()
     }
     for spec in topics.TOPICS:
-        if spec.topic == topics.DIAGNOSTICS:
-            continue  # the live recorder's own topic
+        if spec.topic in (topics.DIAGNOSTICS, topics.ESTIMATE):
+            continue  # the live recorder's and the live estimator's own topics
         expected = spec.rate_hz * SECONDS
         assert counts[spec.topic] == pytest.approx(expected, rel=0.03), spec.topic
 
@@ -60,7 +60,7 @@ def test_messages_validate_against_their_models(session: Path) -> None:
             seen[channel.topic] = seen.get(channel.topic, 0) + 1
             MESSAGE_TYPES[schema.name].model_validate_json(message.data)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert len(seen) == len(topics.TOPICS) - 2  # all JSON topics but /diagnostics
+    assert len(seen) == len(topics.TOPICS) - 3  # all JSON topics but /diagnostics, /estimate
     info = SessionInfo.model_validate_json(meta["session"]["json"])
     assert info.simulated
     assert info.clip.name == "C_M1_T1_01"
