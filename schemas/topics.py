@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from schemas.messages import (
     COMPRESSED_IMAGE_SCHEMA,
+    ForceEstimate,
     FrameInfo,
     Jacobian,
     JointState,
@@ -31,6 +32,7 @@ CAMERA_RIGHT_IMAGE = "/camera/right/image"
 CAMERA_RIGHT_FRAME_INFO = "/camera/right/frame_info"
 DIAGNOSTICS = "/diagnostics"
 SIM_CONTACT = "/simulation/contact_wrench"
+ESTIMATE = "/estimate/wrench"
 
 #: Metadata record names.
 SESSION_METADATA = "session"
@@ -67,6 +69,7 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(CAMERA_FRAME_INFO, FrameInfo.schema_name, 30.0, "camera"),
     TopicSpec(DIAGNOSTICS, RecorderStatus.schema_name, 1.0, "recorder", required=False),
     TopicSpec(SIM_CONTACT, WrenchSample.schema_name, 1000.0, "simulation", required=False),
+    TopicSpec(ESTIMATE, ForceEstimate.schema_name, 30.0, "estimator", required=False),
 )
 
 #: Topics only some recordings have (imported stereo bags); not written by the simulator.
