@@ -1,9 +1,7 @@
-"""Live acquisition commands: ``acq record``, ``acq fake``, ``acq recover``."""
+"""``acq record``: one session from the rig (or the simulated rig) into one MCAP file."""
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
@@ -18,6 +16,7 @@ from rich.live import Live
 
 from cli import logs
 from cli.errors import domain_errors, fail
+from cli.rig_options import fault_plan, parse_size
 
 if TYPE_CHECKING:
     from acquisition.fakes.faults import FaultPlan
@@ -31,54 +30,6 @@ class Encoding(StrEnum):
 
     png = "png"
     jpeg = "jpeg"
-
-
-class FakeDevice(StrEnum):
-    """A device ``acq fake`` can emulate."""
-
-    netft = "netft"
-    netcan = "netcan"
-    dvrk = "dvrk"
-    camera = "camera"
-    rig = "rig"
-
-
-class DvrkVersion(StrEnum):
-    """The dVRK whose streamer the fake is (2.4 added ``measured_cs``, the wrench estimate)."""
-
-    v23 = "2.3"
-    v24 = "2.4"
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(p) for p in text.lower().split("x"))
-    except ValueError:
-        raise fail(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 960x540") from None
-    if w <= 0 or h <= 0:
-        raise fail(f"--size {text!r}: width and height must be positive")
-    return w, h
-
-
-def _fault_plan(
-    silence: list[str], garbage_hz: float, wrong_header_hz: float, truncate_p: float, dup_p: float
-) -> FaultPlan:
-    from acquisition.fakes.faults import FaultPlan, FaultWindow
-
-    windows = []
-    for text in silence:
-        try:
-            start, duration = (float(p) for p in text.split(":"))
-            windows.append(FaultWindow(start_s=start, duration_s=duration))
-        except ValueError:
-            raise fail(f"--silence {text!r}: expected START:DURATION in seconds") from None
-    return FaultPlan(
-        silences=tuple(windows),
-        garbage_rate_hz=garbage_hz,
-        wrong_header_rate_hz=wrong_header_hz,
-        truncate_probability=truncate_p,
-        duplicate_probability=dup_p,
-    )
 
 
 def record(
@@ -228,7 +179,7 @@ def run_recording(
         if any(wanted) and not opts.simulated:
             raise fail("fault options (--silence, --garbage-hz, ...) need --simulated")
         if opts.simulated and any(wanted[:5]):
-            plan = _fault_plan(
+            plan = fault_plan(
                 list(opts.silence),
                 opts.garbage_hz,
                 opts.wrong_header_hz,
@@ -339,7 +290,7 @@ def run_recording(
                 clip_name,
                 opts.seed,
                 rig_config,
-                _size(opts.size),
+                parse_size(opts.size),
                 duration_s=opts.duration,
                 free_ports=opts.rig is None,
                 faults=faults,
@@ -351,213 +302,9 @@ def run_recording(
         return run(rig_config)
 
 
-def fake(
-    device: Annotated[FakeDevice, typer.Argument(help="netft, netcan, dvrk, camera or rig.")],
-    clip: Annotated[str, typer.Option("--clip", help="Clip whose simulation feeds it.")] = (
-        "C_M1_T1_01"
-    ),
-    seed: Annotated[int, typer.Option("--seed")] = 0,
-    rig: Annotated[
-        Path | None, typer.Option("--rig", help="Take host and ports from this rig TOML.")
-    ] = None,
-    host: Annotated[str, typer.Option("--host", help="Loopback address.")] = "127.0.0.1",
-    port: Annotated[
-        int | None, typer.Option("--port", help="RDT port (netft) or destination port (dvrk).")
-    ] = None,
-    http_port: Annotated[int, typer.Option("--http-port", help="netft HTTP port.")] = 49180,
-    tcp_port: Annotated[int, typer.Option("--tcp-port", help="netft TCP port.")] = 49151,
-    rate: Annotated[
-        int, typer.Option("--rate", min=1, max=7000, help="netft RDT rate, Hz (1 to 7000).")
-    ] = 1000,
-    channel: Annotated[str, typer.Option("--channel", help="netcan CAN channel.")] = "vcan0",
-    interface: Annotated[
-        str,
-        typer.Option(
-            "--interface",
-            help="netcan python-can interface (not 'virtual': it reaches only its own process).",
-        ),
-    ] = "socketcan",
-    silence: Annotated[
-        list[str] | None, typer.Option("--silence", help="START:DURATION s of silence.")
-    ] = None,
-    garbage_hz: Annotated[float, typer.Option("--garbage-hz", min=0.0)] = 0.0,
-    wrong_header_hz: Annotated[float, typer.Option("--wrong-header-hz", min=0.0)] = 0.0,
-    truncate_p: Annotated[float, typer.Option("--truncate-p", min=0.0, max=1.0)] = 0.0,
-    duplicate_p: Annotated[float, typer.Option("--duplicate-p", min=0.0, max=1.0)] = 0.0,
-    clip_seconds: Annotated[float, typer.Option("--clip-seconds", min=1.0)] = 120.0,
-    dvrk_version: Annotated[
-        DvrkVersion,
-        typer.Option("--dvrk-version", help="dvrk: the streamer of dVRK 2.3 or 2.4 (measured_cs)."),
-    ] = DvrkVersion.v24,
-    packed: Annotated[
-        bool, typer.Option("--packed", help="dvrk: all commands in one datagram (before 2022).")
-    ] = False,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Stop after S seconds (else Ctrl-C).")
-    ] = None,
-    size: Annotated[
-        str, typer.Option("--size", help="camera, rig: camera WIDTHxHEIGHT.")
-    ] = "960x540",
-    write_rig: Annotated[
-        Path | None, typer.Option("--write-rig", help="rig: write the rig TOML here.")
-    ] = None,
-    force_sensor: Annotated[
-        str, typer.Option("--force-sensor", help="rig: netft, or netcan (on --channel vcan).")
-    ] = "netft",
-) -> None:
-    """Run one device fake standalone (or, with ``rig``, all of a clip), fed by a simulated
-    clip, until Ctrl-C.
-
-    Examples: acq fake dvrk --port 48051 --silence 10:2  (then point the rig psm port at it);
-    acq fake camera --port 8080 (an MJPEG network camera);
-    acq fake rig --clip C_M1_T1_01 --write-rig rig.toml (then acq record --rig rig.toml)
-    """
-    if device in (FakeDevice.camera, FakeDevice.rig):
-        from cli import fake_rig_cmd
-
-        with domain_errors():
-            if device is FakeDevice.camera:
-                fake_rig_cmd.run_camera(
-                    clip, seed, clip_seconds, _size(size), host, port or 0, duration
-                )
-            else:
-                fake_rig_cmd.run_rig(
-                    clip,
-                    seed,
-                    clip_seconds,
-                    _size(size),
-                    write_rig,
-                    force_sensor,
-                    channel,
-                    dvrk_version.value,
-                    packed,
-                    duration,
-                )
-        return
-    from acquisition.fakes.base import DeviceFake
-    from acquisition.fakes.dvrk import DvrkFake
-    from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
-    from acquisition.sim import simulate_clip
-    from schemas.conditions import ClipName
-    from schemas.rig import load_rig_config
-
-    with domain_errors():
-        plan = _fault_plan(silence or [], garbage_hz, wrong_header_hz, truncate_p, duplicate_p)
-        clip_name = ClipName.parse(clip)
-        config = load_rig_config(rig) if rig is not None else None
-        print(f"simulating {clip_name.name} ({clip_seconds:g} s, seed {seed}) ...")
-        sim = simulate_clip(clip_name, seed=seed, clip_seconds=clip_seconds, image_size=(64, 36))
-        stop = threading.Event()
-        if device is FakeDevice.dvrk:
-            dest = port or (config.psm.port if config else 48051)
-            target = host if config is None else config.psm.bind_host
-            target = "127.0.0.1" if target in ("0.0.0.0", "") else target
-            running: DeviceFake = DvrkFake(
-                sim,
-                host=target,
-                port=dest,
-                faults=plan,
-                version=dvrk_version.value,
-                packed=packed,
-            )
-            form = "packed" if packed else "one datagram per command"
-            what = (
-                f"dVRK {dvrk_version.value} streamer fake sending to udp://{target}:{dest} at "
-                f"200 Hz ({form})"
-            )
-        elif device is FakeDevice.netft:
-            fs = config.force_sensor if config else None
-            ports = (
-                (fs.rdt_port, fs.http_port, fs.calibration_port)
-                if fs is not None and fs.driver == "netft"
-                else (49152 if port is None else port, http_port, tcp_port)
-            )
-            running = FakeNetFT(
-                wrench_source_from_clip(sim),
-                host=host,
-                rdt_port=ports[0],
-                http_port=ports[1],
-                tcp_port=ports[2],
-                rate_hz=rate,
-                faults=plan,
-            )
-            what = ""
-        else:
-            from acquisition.fakes.netcan import FakeNetCAN
-
-            fs = config.force_sensor if config else None
-            if fs is not None and fs.driver == "netcan":
-                interface, channel = fs.interface, fs.channel
-            running = FakeNetCAN(
-                wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
-            )
-            what = f"Net CANbus fake on {interface}/{channel}"
-        # SIGTERM stops the fake as Ctrl-C does: sockets closed, "stopped", exit 0.
-        main = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
-        try:
-            with running:
-                shown_rate = running.rate_hz if isinstance(running, FakeNetFT) else None
-                if isinstance(running, FakeNetFT):
-                    what = (
-                        f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
-                        f"{running.http_port}, TCP calibration {running.tcp_port}, "
-                        f"{shown_rate} Hz"
-                    )
-                print(f"{what}; Ctrl-C to stop", flush=True)
-                t0 = time.monotonic()
-                try:
-                    while not stop.wait(0.2):
-                        if isinstance(running, FakeNetFT) and running.rate_hz != shown_rate:
-                            shown_rate = running.rate_hz  # a client wrote comrdtrate
-                            print(f"Net F/T fake now at {shown_rate} Hz", flush=True)
-                        if duration is not None and time.monotonic() - t0 >= duration:
-                            break
-                except KeyboardInterrupt:
-                    pass
-        finally:
-            if main:
-                signal.signal(signal.SIGTERM, previous)
-        print("stopped", flush=True)
-
-
-def recover(
-    file: Annotated[Path, typer.Argument(help="A truncated recording (NAME.mcap.partial).")],
-    out: Annotated[
-        Path | None, typer.Option("--out", help="Output (default: NAME.mcap next to it).")
-    ] = None,
-) -> None:
-    """Turn a truncated recording into a finished session file, keeping every whole chunk.
-
-    Example: acq recover sessions/C_M1_T1_03.mcap.partial
-    """
-    from sessions.recover import recover_session
-
-    with domain_errors():
-        report = recover_session(file, out)
-        if report.complete:
-            state = "complete"
-        elif report.skipped and report.skipped[-1].end < report.bytes_total:
-            state = f"damaged ({len(report.skipped)} ranges skipped)"
-        else:
-            state = f"truncated ({report.stopped_at})"
-        print(
-            f"recovered {report.output}: kept {report.kept_s:.2f} s, {report.messages} messages "
-            f"on {len(report.per_topic)} topics; source was {state}"
-        )
-        for topic, n in sorted(report.per_topic.items()):
-            print(f"  {topic}: {n}")
-        for skipped in report.skipped:
-            print(f"  skipped {skipped.describe()}")
-        for problem in report.problems:
-            print(f"  checksum: {problem}")
-
-
 def register(app: typer.Typer) -> None:
-    """Add ``record``, ``fake`` and ``recover`` to ``app``."""
+    """Add ``record`` to ``app``."""
     app.command(
         "record",
         short_help="Record one session from the rig (or the simulated rig) into one MCAP file.",
     )(record)
-    app.command("fake")(fake)
-    app.command("recover")(recover)

@@ -164,13 +164,10 @@ def test_shipped_layout_names_topics_and_fields_of_the_session() -> None:
 
 
 def test_acq_record_foxglove_serves_and_says_where(tmp_path: Path) -> None:
-    import typer
     from typer.testing import CliRunner
 
-    from cli.commands import record
+    from cli.app import app
 
-    app = typer.Typer()
-    record.register(app)
     args = ["record", "--simulated", "--clip", CLIP.name, "--duration", "1.0", "--quiet"]
     args += ["--out", str(tmp_path), "--size", "160x90", "--foxglove", "0"]
     result = CliRunner().invoke(app, args)

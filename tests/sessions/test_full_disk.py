@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from cli.commands import record
+from cli.app import app
 from sessions.errors import SessionWriteError
 from sessions.reader import SessionReader
 from sessions.recover import recover_session
@@ -130,8 +130,6 @@ def test_record_and_recover_onto_a_full_tmpfs(tiny_disk: Path, tmp_path: Path) -
     assert "Traceback" not in done.stderr
     assert _read_salvaged(partial) > 0
     runner = CliRunner()
-    app = __import__("typer").Typer()
-    record.register(app)
     result = runner.invoke(app, ["recover", str(partial), "--out", str(tiny_disk / "R.mcap")])
     assert result.exit_code == 3, result.output
     assert "MiB free on" in result.output and "Traceback" not in result.output

@@ -16,14 +16,15 @@ from pathlib import Path
 import typer
 from typer.testing import CliRunner
 
-from cli.commands import record as record_cmd
+from cli.commands import fake, record
 
 runner = CliRunner()
 
 
 def app() -> typer.Typer:
     a = typer.Typer()
-    record_cmd.register(a)
+    record.register(a)
+    fake.register(a)
     return a
 
 

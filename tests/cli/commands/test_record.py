@@ -9,7 +9,7 @@ import typer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from cli.commands import record
+from cli.commands import fake, record, recover
 from schemas import topics
 
 runner = CliRunner()
@@ -17,7 +17,8 @@ runner = CliRunner()
 
 def app() -> typer.Typer:
     a = typer.Typer()
-    record.register(a)
+    for module in (record, fake, recover):
+        module.register(a)
     return a
 
 
