@@ -19,8 +19,12 @@ from cli.errors import domain_errors, fail
 from cli.rig_options import fault_plan, parse_size
 
 if TYPE_CHECKING:
+    from acquisition.clock import HostClock
+    from acquisition.drivers.base import AnyDriver
     from acquisition.fakes.faults import FaultPlan
     from acquisition.recorder import Recorder, RecordingResult
+    from schemas.rig import RigConfig
+    from schemas.session import RigGeometry, SimulationTruth
 
 err_console = Console(stderr=True)
 
@@ -132,6 +136,134 @@ class RecordOptions:
     """The simulated rig's fault options (``acq fake``'s), ``--simulated`` only."""
 
 
+def _foxglove_consumer(port: int) -> Callable[[Recorder], AbstractContextManager[object]]:
+    """Serving every live stream to Foxglove on ``port`` beside the recording."""
+    from acquisition.foxglove_server import FoxgloveBridge
+
+    bridge = FoxgloveBridge(port=port)
+
+    @contextmanager
+    def serve(recorder: Recorder) -> Iterator[object]:
+        with bridge.attach(recorder):
+            err_console.print(
+                f"Foxglove: ws://{bridge.host}:{bridge.bound_port} "
+                "(layout: acquisition/rigs/foxglove-layout.json)"
+            )
+            yield bridge
+
+    return serve
+
+
+def _faults(opts: RecordOptions) -> dict[str, FaultPlan]:
+    """The fault plan per role that ``--silence``, ``--garbage-hz``, ... ask of the fakes."""
+    wanted = [
+        opts.silence,
+        opts.garbage_hz,
+        opts.wrong_header_hz,
+        opts.truncate_p,
+        opts.duplicate_p,
+        opts.fault_device,
+    ]
+    if any(wanted) and not opts.simulated:
+        raise fail("fault options (--silence, --garbage-hz, ...) need --simulated")
+    if not (opts.simulated and any(wanted[:5])):
+        return {}
+    plan = fault_plan(
+        list(opts.silence), opts.garbage_hz, opts.wrong_header_hz, opts.truncate_p, opts.duplicate_p
+    )
+    faults: dict[str, FaultPlan] = {}
+    for role in opts.fault_device or ["force_sensor", "psm"]:
+        if role not in ("force_sensor", "psm", "camera"):
+            raise fail(f"--fault-device {role!r}: expected force_sensor, psm or camera")
+        faults[role] = plan
+    return faults
+
+
+def _rig(opts: RecordOptions) -> tuple[RigConfig, bytes]:
+    """The rig configuration to record from, and its TOML as attached to the session."""
+    from schemas.rig import load_rig_config
+
+    if opts.rig is not None:
+        return load_rig_config(opts.rig), opts.rig.read_bytes()
+    if opts.simulated:
+        from acquisition.fakes.rig import simulated_rig_config, simulated_rig_text
+
+        return simulated_rig_config(), simulated_rig_text().encode()
+    raise fail("--rig is required (or --simulated for the shipped simulated rig)")
+
+
+class _StatusView:
+    """What the operator sees while recording: the live table on a terminal (with ``panel``
+    under it, and each event once), else a status line every few seconds."""
+
+    def __init__(
+        self, clip: str, quiet: bool, panel: Callable[[], RenderableType | None] | None
+    ) -> None:
+        self.clip = clip
+        self.quiet = quiet
+        self.panel = panel
+        self.live: Live | None = None
+        self.shown = 0
+        self._lines = logs.Progress("record", "s")
+        self._last_line_s = -logs.EVERY_S
+
+    def __enter__(self) -> _StatusView:
+        if not self.quiet and logs.live():
+            self.live = Live(console=err_console, refresh_per_second=4)
+            self.live.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        if self.live is not None:
+            self.live.stop()
+
+    def tick(self, recorder: Recorder) -> None:
+        if self.live is not None:
+            self._draw(self.live, recorder)
+        elif not self.quiet and time.monotonic() - self._last_line_s >= logs.EVERY_S:
+            self._last_line_s = time.monotonic()
+            self._line(recorder)
+
+    def _draw(self, live: Live, recorder: Recorder) -> None:
+        from acquisition.display import render_status
+
+        view = render_status(recorder.status(), recorder.path)
+        extra = self.panel() if self.panel is not None else None
+        live.update(view if extra is None else Group(view, extra))
+        events = recorder.events
+        for event in events[self.shown :]:  # silences, resumptions, notices: once each
+            live.console.print(f"  {event}")
+        self.shown = len(events)
+
+    def _line(self, recorder: Recorder) -> None:
+        status = recorder.status()
+        streams = ", ".join(
+            f"{s.stream} {s.rate_hz:.0f} Hz ({s.received} received, {s.dropped} dropped, "
+            f"{s.rejected} rejected)"
+            for s in status.streams
+        )
+        name = recorder.path.name if recorder.path is not None else self.clip
+        self._lines.info(
+            f"{name}: {status.elapsed_s:.1f} s, {status.file_size_bytes / 2**20:.1f} MiB;"
+            f" {streams}",
+            elapsed_s=round(status.elapsed_s, 2),
+            file_size_bytes=status.file_size_bytes,
+            streams=[st.model_dump() for st in status.streams],
+        )
+        for warning in status.warnings:
+            self._lines.warning(warning)
+
+    def summary(self, result: RecordingResult) -> None:
+        for event in result.events[self.shown :]:
+            err_console.print(f"  {event}")
+        total = sum(result.written.values())
+        print(f"wrote {result.path} ({result.elapsed_s:.1f} s, {total} messages)")
+        for s in result.streams:
+            print(
+                f"  {s.stream}: received {s.received}, rejected {s.rejected}, dropped {s.dropped}"
+            )
+
+
 def run_recording(
     opts: RecordOptions,
     attach: Sequence[Callable[[Recorder], AbstractContextManager[object]]] = (),
@@ -141,102 +273,17 @@ def run_recording(
     live display and the summary. ``attach``: consumers beside the file
     (``record_session``'s); ``panel``: more of the live display under the recorder's table."""
     from acquisition.clock import HostClock
-    from acquisition.display import render_status
-    from acquisition.drivers.base import AnyDriver
     from acquisition.recorder import ensure_no_session, record_session, session_path
     from schemas.conditions import ClipName
-    from schemas.rig import RigConfig, load_rig_config
-    from schemas.session import RigGeometry, SimulationTruth
 
     consumers = list(attach)
     if opts.foxglove is not None:
-        from acquisition.foxglove_server import FoxgloveBridge
-
-        bridge = FoxgloveBridge(port=opts.foxglove)
-
-        @contextmanager
-        def serve(recorder: Recorder) -> Iterator[object]:
-            with bridge.attach(recorder):
-                err_console.print(
-                    f"Foxglove: ws://{bridge.host}:{bridge.bound_port} "
-                    "(layout: acquisition/rigs/foxglove-layout.json)"
-                )
-                yield bridge
-
-        consumers.append(serve)
+        consumers.append(_foxglove_consumer(opts.foxglove))
     with domain_errors():
-        from acquisition.fakes.faults import FaultPlan
-
-        faults: dict[str, FaultPlan] = {}
-        wanted = [
-            opts.silence,
-            opts.garbage_hz,
-            opts.wrong_header_hz,
-            opts.truncate_p,
-            opts.duplicate_p,
-            opts.fault_device,
-        ]
-        if any(wanted) and not opts.simulated:
-            raise fail("fault options (--silence, --garbage-hz, ...) need --simulated")
-        if opts.simulated and any(wanted[:5]):
-            plan = fault_plan(
-                list(opts.silence),
-                opts.garbage_hz,
-                opts.wrong_header_hz,
-                opts.truncate_p,
-                opts.duplicate_p,
-            )
-            if not isinstance(plan, FaultPlan):
-                raise TypeError("fault plan")
-            for role in opts.fault_device or ["force_sensor", "psm"]:
-                if role not in ("force_sensor", "psm", "camera"):
-                    raise fail(f"--fault-device {role!r}: expected force_sensor, psm or camera")
-                faults[role] = plan
+        faults = _faults(opts)
         clip_name = ClipName.parse(opts.clip)
-        if opts.rig is not None:
-            rig_config = load_rig_config(opts.rig)
-            rig_toml = opts.rig.read_bytes()
-        elif opts.simulated:
-            from acquisition.fakes.rig import simulated_rig_config, simulated_rig_text
-
-            rig_config = simulated_rig_config()
-            rig_toml = simulated_rig_text().encode()
-        else:
-            raise fail("--rig is required (or --simulated for the shipped simulated rig)")
-        live: Live | None = None
-        lines = logs.Progress("record", "s")
-        last_line = [-logs.EVERY_S]
-
-        shown = 0
-
-        def tick(recorder: Recorder) -> None:
-            nonlocal shown
-            if live is not None:
-                view = render_status(recorder.status(), recorder.path)
-                extra = panel() if panel is not None else None
-                live.update(view if extra is None else Group(view, extra))
-                events = recorder.events
-                for event in events[shown:]:  # silences, resumptions, notices: once each
-                    live.console.print(f"  {event}")
-                shown = len(events)
-            elif not opts.quiet and time.monotonic() - last_line[0] >= logs.EVERY_S:
-                last_line[0] = time.monotonic()
-                status = recorder.status()
-                streams = ", ".join(
-                    f"{s.stream} {s.rate_hz:.0f} Hz ({s.received} received, {s.dropped} dropped, "
-                    f"{s.rejected} rejected)"
-                    for s in status.streams
-                )
-                name = recorder.path.name if recorder.path is not None else clip_name.name
-                lines.info(
-                    f"{name}: {status.elapsed_s:.1f} s, {status.file_size_bytes / 2**20:.1f} MiB;"
-                    f" {streams}",
-                    elapsed_s=round(status.elapsed_s, 2),
-                    file_size_bytes=status.file_size_bytes,
-                    streams=[st.model_dump() for st in status.streams],
-                )
-                for warning in status.warnings:
-                    lines.warning(warning)
+        rig_config, rig_toml = _rig(opts)
+        view = _StatusView(clip_name.name, opts.quiet, panel)
 
         def run(
             config: RigConfig,
@@ -245,12 +292,7 @@ def run_recording(
             clock: HostClock | None = None,
             extra: dict[str, AnyDriver] | None = None,
         ) -> RecordingResult:
-            nonlocal live
-            draw = not opts.quiet and logs.live()
-            live = Live(console=err_console, refresh_per_second=4) if draw else None
-            if live is not None:
-                live.start()
-            try:
+            with view:
                 result = record_session(
                     config,
                     clip=clip_name,
@@ -260,7 +302,7 @@ def run_recording(
                     notes=opts.notes,
                     rig_toml=rig_toml,
                     encoding=opts.encoding.value if opts.encoding is not None else None,
-                    on_tick=tick,
+                    on_tick=view.tick,
                     geometry=geometry,
                     simulated=truth is not None,
                     simulation_truth=truth,
@@ -268,18 +310,7 @@ def run_recording(
                     extra_streams=extra,
                     attach=consumers,
                 )
-            finally:
-                if live is not None:
-                    live.stop()
-            for event in result.events[shown:]:
-                err_console.print(f"  {event}")
-            total = sum(result.written.values())
-            print(f"wrote {result.path} ({result.elapsed_s:.1f} s, {total} messages)")
-            for s in result.streams:
-                print(
-                    f"  {s.stream}: received {s.received}, rejected {s.rejected}, "
-                    f"dropped {s.dropped}"
-                )
+            view.summary(result)
             return result
 
         ensure_no_session(session_path(opts.out, clip_name))  # before starting any fake
