@@ -22,6 +22,7 @@ scores other datasets with the statistics it was trained on). A standard deviati
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
@@ -630,25 +631,48 @@ class SequenceDataset(Dataset[Sample]):
 
 class _EpochSampler(Sampler[int]):
     """What both samplers share: ``n`` rows, a per-epoch seeded shuffle, split order when
-    ``shuffle`` is off. Subclasses give the shuffled order in ``_shuffled``."""
+    ``shuffle`` is off. Subclasses give the shuffled order in ``_shuffled``.
+
+    Sharded by :meth:`shard` for distributed training: every rank draws the same permutation
+    (it depends only on the seed and the epoch) and keeps every ``world``-th row from position
+    ``rank``, so the ranks' rows are disjoint and batch k of all ranks together is batch k of
+    one process with the global batch. ``even=True`` (training) first trims the order to a
+    multiple of ``world`` (at most ``world - 1`` rows an epoch, different ones each epoch), so
+    every rank runs the same number of steps; ``even=False`` (validation) keeps every row once.
+    """
 
     def __init__(self, n: int, *, shuffle: bool, seed: int) -> None:
         self.n = n
         self.shuffle = shuffle
         self.seed = seed
         self.epoch = 0
+        self.rank, self.world, self.even = 0, 1, False
 
     def set_epoch(self, epoch: int) -> None:
         """Change the shuffle (call once per epoch)."""
         self.epoch = epoch
 
+    def shard(self, rank: int, world: int, *, even: bool) -> None:
+        """Keep only rank ``rank``'s share of ``world``; see the class docstring."""
+        if world < 1 or not 0 <= rank < world:
+            raise ValueError(f"rank {rank} of world size {world}")
+        self.rank, self.world, self.even = rank, world, even
+
+    def _kept(self) -> int:
+        return self.n - self.n % self.world if self.even else self.n
+
     def __len__(self) -> int:
-        return self.n
+        kept = self._kept()
+        return max(0, -(-(kept - self.rank) // self.world))
 
     def __iter__(self) -> Iterator[int]:
         if not self.shuffle:
-            return iter(range(self.n))
-        return self._shuffled(np.random.default_rng((self.seed, self.epoch)))
+            order: Iterator[int] = iter(range(self.n))
+        else:
+            order = self._shuffled(np.random.default_rng((self.seed, self.epoch)))
+        if self.world == 1:
+            return order
+        return itertools.islice(order, self.rank, self._kept(), self.world)
 
     def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
         raise NotImplementedError

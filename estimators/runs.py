@@ -83,6 +83,8 @@ class TrainConfig(_Model):
     pretrained: str | None = None
     train_split: Split = Split.TRAIN
     val_split: Split = Split.VAL
+    world_size: Annotated[int, Field(gt=0)] = 1
+    """Training processes (``torchrun``); ``batch_size`` is per process. Set by training."""
 
 
 class DatasetRef(_Model):

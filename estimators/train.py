@@ -16,6 +16,16 @@ Each epoch appends a row to ``metrics.jsonl``: ``epoch``, ``step``, ``train_loss
 ``train_samples_per_s``, ``best``, ``time_utc``. ``--max-steps`` stops inside an epoch; that
 partial epoch is still validated and recorded. On CUDA with ``amp`` the forward pass runs under
 ``torch.autocast`` (bfloat16 where supported, else float16 with a gradient scaler).
+
+Under ``torchrun`` (:mod:`estimators.distributed`) every process trains a
+``DistributedDataParallel`` replica on its shard of each epoch's shuffle; ``batch_size`` is
+per process, so the global batch (recorded as ``global_batch`` in each metrics row) is
+``batch_size × world_size`` and gradients are averaged over it. On CUDA BatchNorm layers
+become ``SyncBatchNorm``, which makes the step the one a single process takes with the
+global batch; on CPU (gloo) torch has no SyncBatchNorm, so each process normalises its
+own share of the batch. Validation is split the same way: each rank scores a disjoint
+shard and the sums are added up, so every rank gets the whole split's loss in 1/N of the
+time. Only rank 0 writes the run directory.
 """
 
 from __future__ import annotations
@@ -32,18 +42,22 @@ from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    TaskID,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
 from torch import Tensor, nn
-from torch.utils.data import DataLoader, Sampler
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
 
+from estimators import distributed
 from estimators.backbone import load_pretrained
 from estimators.data import (
     SHUFFLE_ROW_GROUPS,
@@ -89,7 +103,7 @@ DEFAULTS: dict[ModelKind, tuple[int, int]] = {
 }
 
 #: Fields that must not change when a run is resumed.
-_RESUME_FIXED = ("model", "batch_size", "lr", "l1_weight", "weight_decay", "seed", "ablate")
+_RESUME_FIXED = ("model", "lr", "l1_weight", "weight_decay", "seed", "ablate")
 
 
 @dataclass(frozen=True)
@@ -103,6 +117,10 @@ class TrainResult:
     best_val_loss: float
     last_val_loss: float
     first_val_loss: float
+    world_size: int = 1
+    """Training processes."""
+    global_batch: int = 0
+    """Samples per optimiser step over all processes (``batch_size × world_size``)."""
 
 
 def loss_fn(pred: Tensor, target: Tensor, l1_weight: float) -> Tensor:
@@ -118,12 +136,14 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def _device(config: TrainConfig) -> torch.device:
+def _device(config: TrainConfig, ctx: distributed.DistContext) -> torch.device:
     dev = torch.device(config.device)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ModelConfigError("--device cuda: no CUDA device is available (torch sees none)")
     if dev.type not in {"cpu", "cuda"}:
         raise ModelConfigError(f"--device {config.device}: expected cpu or cuda")
+    if dev.type == "cuda" and ctx.distributed:
+        return torch.device("cuda", ctx.local_rank)  # one GPU per process
     return dev
 
 
@@ -133,18 +153,32 @@ def _autocast_dtype(dev: torch.device) -> torch.dtype:
     return torch.float16
 
 
-def _sampler(ds: FrameDataset | SequenceDataset, shuffle: bool, seed: int) -> Sampler[int]:
+def _sampler(
+    ds: FrameDataset | SequenceDataset,
+    shuffle: bool,
+    seed: int,
+    ctx: distributed.DistContext | None = None,
+) -> RowGroupSampler | ClipSampler:
+    sampler: RowGroupSampler | ClipSampler
     if isinstance(ds, SequenceDataset):
-        return ClipSampler(ds.by_clip, shuffle=shuffle, seed=seed)
-    # S reads no images, so nothing keeps its shuffle local.
-    window = None if not ds.load_images else SHUFFLE_ROW_GROUPS
-    return RowGroupSampler(ds.rows, shuffle=shuffle, seed=seed, window=window)
+        sampler = ClipSampler(ds.by_clip, shuffle=shuffle, seed=seed)
+    else:
+        # S reads no images, so nothing keeps its shuffle local.
+        window = None if not ds.load_images else SHUFFLE_ROW_GROUPS
+        sampler = RowGroupSampler(ds.rows, shuffle=shuffle, seed=seed, window=window)
+    if ctx is not None and ctx.distributed:
+        sampler.shard(ctx.rank, ctx.world_size, even=shuffle)
+    return sampler
 
 
 def _loader(
-    ds: FrameDataset | SequenceDataset, config: TrainConfig, train: bool, dev: torch.device
-) -> tuple[DataLoader[Any], Sampler[int]]:
-    sampler = _sampler(ds, train, config.seed)
+    ds: FrameDataset | SequenceDataset,
+    config: TrainConfig,
+    train: bool,
+    dev: torch.device,
+    ctx: distributed.DistContext | None = None,
+) -> tuple[DataLoader[Any], RowGroupSampler | ClipSampler]:
+    sampler = _sampler(ds, train, config.seed, ctx)
     loader = DataLoader(
         ds,
         batch_size=config.batch_size,
@@ -153,7 +187,7 @@ def _loader(
         worker_init_fn=loader_worker_init,
         collate_fn=collate_samples,
         pin_memory=dev.type == "cuda",
-        drop_last=train and len(ds) > config.batch_size,
+        drop_last=train and len(sampler) > config.batch_size,
         persistent_workers=config.workers > 0,  # keeps each worker's files and clip cache
     )
     return loader, sampler
@@ -173,18 +207,17 @@ def _progress(enabled: bool) -> Progress:
     )
 
 
-def evaluate(
+def _eval_sums(
     model: nn.Module,
     batches: Iterable[dict[str, Any]],
     norm: Normalisation,
     dev: torch.device,
     l1_weight: float,
     amp: bool,
-) -> tuple[float, list[float]]:
-    """Mean loss (z-scored) and RMSE per axis in N over ``batches``."""
+) -> NDArray[np.float64]:
+    """``[Σ loss·k, Σ squared error in N² per axis (3), samples]`` over ``batches``."""
     model.eval()
-    total, n = 0.0, 0
-    sq = np.zeros(3, np.float64)
+    sums = np.zeros(5, np.float64)
     std = torch.as_tensor(norm.force_std, device=dev)
     with torch.inference_mode():
         for batch in batches:
@@ -194,36 +227,80 @@ def evaluate(
             with torch.autocast(dev.type, dtype=_autocast_dtype(dev), enabled=amp):
                 pred = model(image, state)
             k = len(target)
-            total += float(loss_fn(pred, target, l1_weight)) * k
-            sq += (((pred.float() - target) * std) ** 2).sum(dim=0).double().cpu().numpy()
-            n += k
+            sums[0] += float(loss_fn(pred, target, l1_weight)) * k
+            sums[1:4] += (((pred.float() - target) * std) ** 2).sum(dim=0).double().cpu().numpy()
+            sums[4] += k
+    return sums
+
+
+def _mean_of_sums(sums: NDArray[np.float64]) -> tuple[float, list[float]]:
+    n = sums[4]
     if n == 0:
         raise ModelConfigError("validation split yielded no samples")
-    return total / n, np.sqrt(sq / n).tolist()
+    return float(sums[0] / n), np.sqrt(sums[1:4] / n).tolist()
+
+
+def evaluate(
+    model: nn.Module,
+    batches: Iterable[dict[str, Any]],
+    norm: Normalisation,
+    dev: torch.device,
+    l1_weight: float,
+    amp: bool,
+) -> tuple[float, list[float]]:
+    """Mean loss (z-scored) and RMSE per axis in N over ``batches``."""
+    return _mean_of_sums(_eval_sums(model, batches, norm, dev, l1_weight, amp))
 
 
 def _check_resume(old: TrainConfig, new: TrainConfig, run_dir: Path) -> None:
     diff = [f for f in _RESUME_FIXED if getattr(old, f) != getattr(new, f)]
+    if old.batch_size * old.world_size != new.batch_size * new.world_size:
+        diff.append("batch_size × processes")
     if old.dataset != new.dataset and Path(old.dataset).resolve() != Path(new.dataset).resolve():
         diff.append("dataset")
     if diff:
         raise RunDirError(f"{run_dir}: --resume with changed option(s) {diff}; use a new --out")
 
 
-def train(
-    config: TrainConfig, *, resume: bool = False, force: bool = False, show_progress: bool = True
-) -> TrainResult:
-    """Train ``config`` into ``config.out``; see the module docstring."""
-    dev = _device(config)
-    amp = config.amp and dev.type == "cuda"
-    run_dir = Path(config.out)
-    root = Path(config.dataset)
-    load_info(root)  # fail on a bad dataset before touching the run directory
-    if config.pretrained and not config.model.kind.uses_images:
-        raise ModelConfigError("--pretrained: model s has no image backbone")
-    paths: RunPaths = prepare_run_dir(run_dir, resume=resume, force=force)
-    seed_everything(config.seed)
+@dataclass
+class _Run:
+    """Everything one training run holds while its epochs go by."""
 
+    config: TrainConfig
+    ctx: distributed.DistContext
+    dev: torch.device
+    amp: bool
+    paths: RunPaths
+    norm: Normalisation
+    raw: nn.Module
+    """The network itself (what checkpoints hold and validation runs)."""
+    model: nn.Module
+    """What the training step calls: ``raw`` or its DistributedDataParallel wrapper."""
+    optim: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler
+    use_scaler: bool
+    train_loader: DataLoader[Any]
+    train_sampler: RowGroupSampler | ClipSampler
+    val_loader: DataLoader[Any]
+
+
+@dataclass
+class _Progress:
+    """Where a run stands between epochs (what a checkpoint resumes)."""
+
+    start_epoch: int = 0
+    step: int = 0
+    best_loss: float = math.inf
+    best_epoch: int = -1
+    first_val: float = math.nan
+    last_val: float = math.nan
+    epochs_run: int = 0
+
+
+def _datasets(
+    config: TrainConfig,
+) -> tuple[FrameDataset | SequenceDataset, FrameDataset | SequenceDataset, Normalisation]:
+    root = Path(config.dataset)
     train_ds = make_dataset(
         config.model, root, config.train_split, ablate=config.ablate, normalisation=None
     )
@@ -231,115 +308,225 @@ def train(
     val_ds = make_dataset(
         config.model, root, config.val_split, ablate=config.ablate, normalisation=norm
     )
+    return train_ds, val_ds, norm
 
+
+def _network(config: TrainConfig, ctx: distributed.DistContext, dev: torch.device) -> nn.Module:
     model = build_model(config.model)
     if config.pretrained:
         bb = backbone_of(model)
         if bb is not None:
             load_pretrained(bb, Path(config.pretrained))
-    model.to(dev)
-    params = [p for p in model.parameters() if p.requires_grad]
-    optim = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
-    use_scaler = amp and _autocast_dtype(dev) == torch.float16
-    scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
+    if ctx.distributed and dev.type == "cuda":
+        # Same parameters and buffers (so checkpoints still load into BatchNorm), statistics
+        # over the global batch. Not on CPU: DistributedDataParallel refuses it there.
+        model = nn.SyncBatchNorm.convert_sync_batchnorm(model)  # type: ignore[no-untyped-call]
+    return model.to(dev)
 
-    start_epoch, step = 0, 0
-    best_loss, best_epoch, first_val = math.inf, -1, math.nan
+
+def _prepare_dir(config: TrainConfig, norm: Normalisation, resume: bool, force: bool) -> None:
+    """Rank 0's part of the set-up: the run directory, the resume check, ``config.json``."""
+    run_dir = Path(config.out)
+    paths = prepare_run_dir(run_dir, resume=resume, force=force)
     if resume:
         _check_resume(read_run_config(run_dir).train, config, run_dir)
-        ckpt = load_checkpoint(paths.last)
-        model.load_state_dict(ckpt["model"])
-        optim.load_state_dict(ckpt["optimizer"])
-        if use_scaler and ckpt.get("scaler"):
-            scaler.load_state_dict(ckpt["scaler"])
-        start_epoch, step = int(ckpt["epoch"]) + 1, int(ckpt["step"])
-        best_loss, best_epoch = float(ckpt["best_val_loss"]), int(ckpt["best_epoch"])
-        first_val = float(ckpt.get("first_val_loss", math.nan))
     write_run_config(paths, new_run_config(config, norm))
 
-    train_loader, train_sampler = _loader(train_ds, config, True, dev)
-    val_loader, _ = _loader(val_ds, config, False, dev)
-    last_val = math.nan
-    epochs_run = 0
-    with _progress(show_progress) as progress:
-        for epoch in range(start_epoch, config.epochs):
-            if config.max_steps is not None and step >= config.max_steps:
+
+def _restore(run: _Run) -> _Progress:
+    """Load ``last.pt`` into the network, optimiser and scaler (every rank reads it)."""
+    ckpt = load_checkpoint(run.paths.last)
+    run.raw.load_state_dict(ckpt["model"])
+    run.optim.load_state_dict(ckpt["optimizer"])
+    if run.use_scaler and ckpt.get("scaler"):
+        run.scaler.load_state_dict(ckpt["scaler"])
+    return _Progress(
+        start_epoch=int(ckpt["epoch"]) + 1,
+        step=int(ckpt["step"]),
+        best_loss=float(ckpt["best_val_loss"]),
+        best_epoch=int(ckpt["best_epoch"]),
+        first_val=float(ckpt.get("first_val_loss", math.nan)),
+    )
+
+
+def _set_up(config: TrainConfig, ctx: distributed.DistContext, resume: bool, force: bool) -> _Run:
+    dev = _device(config, ctx)
+    amp = config.amp and dev.type == "cuda"
+    load_info(Path(config.dataset))  # fail on a bad dataset before touching the run directory
+    if config.pretrained and not config.model.kind.uses_images:
+        raise ModelConfigError("--pretrained: model s has no image backbone")
+    seed_everything(config.seed)  # the same initial weights on every rank
+    train_ds, val_ds, norm = _datasets(config)
+    distributed.main_first(ctx, lambda: _prepare_dir(config, norm, resume, force))
+    raw = _network(config, ctx, dev)
+    params = [p for p in raw.parameters() if p.requires_grad]
+    use_scaler = amp and _autocast_dtype(dev) == torch.float16
+    model: nn.Module = raw
+    if ctx.distributed:
+        ids = [dev.index] if dev.type == "cuda" else None
+        model = DistributedDataParallel(raw, device_ids=ids)
+    train_loader, train_sampler = _loader(train_ds, config, True, dev, ctx)
+    val_loader, _ = _loader(val_ds, config, False, dev, ctx)
+    return _Run(
+        config=config,
+        ctx=ctx,
+        dev=dev,
+        amp=amp,
+        paths=RunPaths(Path(config.out)),
+        norm=norm,
+        raw=raw,
+        model=model,
+        optim=torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay),
+        scaler=torch.amp.GradScaler("cuda", enabled=use_scaler),
+        use_scaler=use_scaler,
+        train_loader=train_loader,
+        train_sampler=train_sampler,
+        val_loader=val_loader,
+    )
+
+
+def _train_epoch(
+    run: _Run, epoch: int, state: _Progress, progress: Progress
+) -> tuple[float, int, float, TaskID]:
+    """One epoch's steps; returns the mean training loss over all ranks, the samples all
+    ranks trained on, the seconds it took and the progress task."""
+    cfg = run.config
+    run.train_sampler.set_epoch(epoch)
+    total = len(run.train_loader)
+    if cfg.max_steps is not None:
+        total = min(total, cfg.max_steps - state.step)
+    task = progress.add_task(f"epoch {epoch + 1}/{cfg.epochs}", total=total, loss="-")
+    run.model.train()
+    t0 = time.perf_counter()
+    run_loss, seen = 0.0, 0
+    for batch in run.train_loader:
+        image = prepare_images(batch["image"], run.dev)
+        state_in = batch["state"].to(run.dev, non_blocking=True)
+        target = batch["force"].to(run.dev, non_blocking=True)
+        with torch.autocast(run.dev.type, dtype=_autocast_dtype(run.dev), enabled=run.amp):
+            pred = run.model(image, state_in)
+        loss = loss_fn(pred, target, cfg.l1_weight)
+        run.optim.zero_grad(set_to_none=True)
+        run.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+        run.scaler.step(run.optim)
+        run.scaler.update()
+        state.step += 1
+        k = len(target)
+        run_loss += float(loss.detach()) * k
+        seen += k
+        progress.update(task, advance=1, loss=f"{run_loss / seen:.4f}")
+        if cfg.max_steps is not None and state.step >= cfg.max_steps:
+            break
+    train_time = time.perf_counter() - t0
+    loss_sum, seen_all = distributed.all_sum([run_loss, seen], run.ctx)
+    return float(loss_sum / max(seen_all, 1)), int(seen_all), train_time, task
+
+
+def _validate(run: _Run) -> tuple[float, list[float]]:
+    """Validation loss and RMSE per axis (N) over the whole split: each rank scores its shard
+    with the bare network (no collective inside, so shards of unequal length are fine)."""
+    cfg = run.config
+    sums = _eval_sums(run.raw, run.val_loader, run.norm, run.dev, cfg.l1_weight, run.amp)
+    return _mean_of_sums(distributed.all_sum(sums, run.ctx))
+
+
+def _record(run: _Run, epoch: int, state: _Progress, row: dict[str, Any], is_best: bool) -> None:
+    """Append ``row`` to ``metrics.jsonl`` and save the checkpoints (rank 0 only)."""
+    with run.paths.metrics.open("a", encoding="utf-8") as f:
+        f.write(json.dumps(row) + "\n")
+    payload: dict[str, Any] = {
+        "format": RUN_FORMAT,
+        "epoch": epoch,
+        "step": state.step,
+        "val_loss": row["val_loss"],
+        "best_val_loss": state.best_loss,
+        "best_epoch": state.best_epoch,
+        "first_val_loss": state.first_val,
+        "model": run.raw.state_dict(),
+        "optimizer": run.optim.state_dict(),
+        "scaler": run.scaler.state_dict() if run.use_scaler else None,
+        "model_config": run.config.model.model_dump(mode="json"),
+        "normalisation": run.norm.to_dict(),
+    }
+    save_checkpoint(run.paths.last, payload)
+    if is_best:
+        save_checkpoint(run.paths.best, payload)
+
+
+def _epoch(run: _Run, epoch: int, state: _Progress, progress: Progress) -> None:
+    """Train, validate and record one epoch."""
+    train_loss, seen, train_time, task = _train_epoch(run, epoch, state, progress)
+    val_loss, rmse = _validate(run)
+    if math.isnan(state.first_val):
+        state.first_val = val_loss
+    state.last_val = val_loss
+    is_best = val_loss < state.best_loss
+    if is_best:
+        state.best_loss, state.best_epoch = val_loss, epoch
+    progress.update(task, loss=f"{train_loss:.4f} val {val_loss:.4f}")
+    row = {
+        "epoch": epoch,
+        "step": state.step,
+        "train_loss": train_loss,
+        "val_loss": val_loss,
+        "val_rmse_n": rmse,
+        "val_rmse_mean_n": float(np.mean(rmse)),
+        "lr": run.optim.param_groups[0]["lr"],
+        "epoch_time_s": train_time,
+        "train_samples_per_s": seen / train_time if train_time > 0 else 0.0,
+        "global_batch": run.config.batch_size * run.ctx.world_size,
+        "best": is_best,
+        "time_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    if run.ctx.is_main:
+        _record(run, epoch, state, row, is_best)
+
+
+def train(
+    config: TrainConfig, *, resume: bool = False, force: bool = False, show_progress: bool = True
+) -> TrainResult:
+    """Train ``config`` into ``config.out``; see the module docstring.
+
+    Under ``torchrun`` (``WORLD_SIZE`` > 1 in the environment) this joins the process group,
+    or uses the one already started, and every rank returns the same result."""
+    ctx = distributed.from_env(torch.device(config.device).type)
+    try:
+        return _train(config, ctx, resume=resume, force=force, show_progress=show_progress)
+    finally:
+        distributed.close(ctx)
+
+
+def _train(
+    config: TrainConfig,
+    ctx: distributed.DistContext,
+    *,
+    resume: bool,
+    force: bool,
+    show_progress: bool,
+) -> TrainResult:
+    config = config.model_copy(update={"world_size": ctx.world_size})
+    run = _set_up(config, ctx, resume, force)
+    state = _restore(run) if resume else _Progress()
+    global_batch = config.batch_size * ctx.world_size
+    show = show_progress and ctx.is_main
+    if show and ctx.distributed:
+        Console(stderr=True).print(
+            f"{ctx.world_size} processes × batch {config.batch_size} = global batch {global_batch}"
+        )
+    with _progress(show) as progress:
+        for epoch in range(state.start_epoch, config.epochs):
+            if config.max_steps is not None and state.step >= config.max_steps:
                 break
-            epochs_run += 1
-            if isinstance(train_sampler, RowGroupSampler | ClipSampler):
-                train_sampler.set_epoch(epoch)
-            total = len(train_loader)
-            if config.max_steps is not None:
-                total = min(total, config.max_steps - step)
-            task = progress.add_task(f"epoch {epoch + 1}/{config.epochs}", total=total, loss="-")
-            model.train()
-            t0 = time.perf_counter()
-            run_loss, seen = 0.0, 0
-            for batch in train_loader:
-                image = prepare_images(batch["image"], dev)
-                state = batch["state"].to(dev, non_blocking=True)
-                target = batch["force"].to(dev, non_blocking=True)
-                with torch.autocast(dev.type, dtype=_autocast_dtype(dev), enabled=amp):
-                    pred = model(image, state)
-                loss = loss_fn(pred, target, config.l1_weight)
-                optim.zero_grad(set_to_none=True)
-                scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
-                scaler.step(optim)
-                scaler.update()
-                step += 1
-                k = len(target)
-                run_loss += float(loss.detach()) * k
-                seen += k
-                progress.update(task, advance=1, loss=f"{run_loss / seen:.4f}")
-                if config.max_steps is not None and step >= config.max_steps:
-                    break
-            train_time = time.perf_counter() - t0
-            val_loss, rmse = evaluate(model, val_loader, norm, dev, config.l1_weight, amp)
-            if math.isnan(first_val):
-                first_val = val_loss
-            last_val = val_loss
-            is_best = val_loss < best_loss
-            if is_best:
-                best_loss, best_epoch = val_loss, epoch
-            progress.update(task, loss=f"{run_loss / max(seen, 1):.4f} val {val_loss:.4f}")
-            row = {
-                "epoch": epoch,
-                "step": step,
-                "train_loss": run_loss / max(seen, 1),
-                "val_loss": val_loss,
-                "val_rmse_n": rmse,
-                "val_rmse_mean_n": float(np.mean(rmse)),
-                "lr": optim.param_groups[0]["lr"],
-                "epoch_time_s": train_time,
-                "train_samples_per_s": seen / train_time if train_time > 0 else 0.0,
-                "best": is_best,
-                "time_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-            }
-            with paths.metrics.open("a", encoding="utf-8") as f:
-                f.write(json.dumps(row) + "\n")
-            payload: dict[str, Any] = {
-                "format": RUN_FORMAT,
-                "epoch": epoch,
-                "step": step,
-                "val_loss": val_loss,
-                "best_val_loss": best_loss,
-                "best_epoch": best_epoch,
-                "first_val_loss": first_val,
-                "model": model.state_dict(),
-                "optimizer": optim.state_dict(),
-                "scaler": scaler.state_dict() if use_scaler else None,
-                "model_config": config.model.model_dump(mode="json"),
-                "normalisation": norm.to_dict(),
-            }
-            save_checkpoint(paths.last, payload)
-            if is_best:
-                save_checkpoint(paths.best, payload)
+            state.epochs_run += 1
+            _epoch(run, epoch, state, progress)
     return TrainResult(
-        run_dir=run_dir,
-        epochs_run=epochs_run,
-        steps=step,
-        best_epoch=best_epoch,
-        best_val_loss=best_loss,
-        last_val_loss=last_val,
-        first_val_loss=first_val,
+        run_dir=Path(config.out),
+        epochs_run=state.epochs_run,
+        steps=state.step,
+        best_epoch=state.best_epoch,
+        best_val_loss=state.best_loss,
+        last_val_loss=state.last_val,
+        first_val_loss=state.first_val,
+        world_size=ctx.world_size,
+        global_batch=global_batch,
     )
