@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -15,6 +16,7 @@ _ABLATIONS = ("kinematic", "force")
 
 
 def train(
+    ctx: typer.Context,
     dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset dir (acq curate).")],
     model: Annotated[str, typer.Option("--model", "-m", help="s, v, vs or rnn.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Run directory to create.")],
@@ -56,10 +58,19 @@ def train(
         bool, typer.Option("--force", help="Replace the run already in --out.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    nproc: Annotated[
+        int | None,
+        typer.Option(
+            help="Train on this many processes of this machine (torchrun; one per GPU on "
+            "CUDA). --batch-size is per process."
+        ),
+    ] = None,
 ) -> None:
     """Train a force estimator; the best validation epoch is kept in RUN/checkpoints/best.pt.
 
     Example: acq train --dataset dataset/ --model vs --out runs/vs --epochs 30 --device cuda
+
+    Several GPUs: acq train ... --nproc 4, or torchrun --nproc-per-node 4 $(which acq) train ...
     """
     if model not in _MODELS:
         raise fail(f"--model {model!r}: expected one of {', '.join(_MODELS)}")
@@ -74,6 +85,14 @@ def train(
         raise fail("--image-size, --seq-len and --backbone-width must be positive, --workers >= 0")
     if lr is not None and lr <= 0:
         raise fail(f"--lr must be positive, got {lr}")
+    if nproc is not None and nproc <= 0:
+        raise fail(f"--nproc must be positive, got {nproc}")
+    if nproc is not None and nproc > 1:
+        if "WORLD_SIZE" in os.environ:
+            raise fail("--nproc: already running under torchrun (WORLD_SIZE is set); drop it")
+        from cli.commands.train_launch import command_args, launch
+
+        raise typer.Exit(launch(nproc, command_args(ctx.command.params, ctx.params)))
 
     from estimators.models import ModelConfig, ModelKind
     from estimators.runs import TrainConfig, default_device
@@ -108,8 +127,11 @@ def train(
             pretrained=str(pretrained) if pretrained else None,
         )
         result = run_training(config, resume=resume, force=force, show_progress=not quiet)
+    if os.environ.get("RANK", "0") != "0":
+        return  # under torchrun only rank 0 reports
     typer.echo(
-        f"{result.run_dir}: {result.epochs_run} epoch(s), {result.steps} steps; "
+        f"{result.run_dir}: {result.epochs_run} epoch(s), {result.steps} steps "
+        f"of global batch {result.global_batch} ({result.world_size} process(es)); "
         f"best epoch {result.best_epoch} val loss {result.best_val_loss:.4f} "
         f"(first {result.first_val_loss:.4f})"
     )

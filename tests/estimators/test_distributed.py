@@ -1,0 +1,221 @@
+"""Two CPU processes (gloo on loopback) train like one process with the same global batch.
+
+Each rank records which rows its dataset was asked for; the run directory is written by rank 0
+alone; the run resumes under the two processes and its checkpoint loads into one process.
+
+Tolerance of the loss comparison: on CPU torch has no SyncBatchNorm, so each rank's BatchNorm
+normalises its 16 rows while the single process normalises 32. That changes every forward
+pass a little (batch statistics over half the rows), and the S network has three BatchNorm
+layers, so the losses drift apart by a few per cent over a dozen steps; 10 % relative
+catches the failures that matter (ranks not averaging gradients train on half the data each
+and differ from the start; a rank that saw the other's rows or only its own validation
+shard reports a different loss) without failing on the BatchNorm difference.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.distributed as dist
+from torch.multiprocessing.spawn import start_processes
+
+from cli.commands.train_launch import command_args, free_port, torchrun_argv
+from estimators.data import FrameDataset, RowGroupSampler
+from estimators.models import ModelConfig, ModelKind
+from estimators.runs import RunPaths, TrainConfig, load_run, predict, read_run_config
+from estimators.train import train
+
+WORLD = 2
+PER_RANK_BATCH = 16
+LOSS_RTOL = 0.10
+
+
+def _config(root: Path, out: Path, batch: int, epochs: int) -> TrainConfig:
+    model = ModelConfig(kind=ModelKind.S, s_hidden=(64, 64, 32))
+    return TrainConfig(
+        dataset=str(root), out=str(out), model=model, epochs=epochs, batch_size=batch, lr=1e-3
+    )
+
+
+def _rank_main(rank: int, port: int, root: str, out: str, trace: str) -> None:
+    """One training process: joins the group, trains 1 epoch, resumes to 2, saves its trace."""
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+        RANK=str(rank),
+        LOCAL_RANK=str(rank),
+        WORLD_SIZE=str(WORLD),
+    )
+    torch.set_num_threads(1)
+    # Started here, so that both train() calls use it (train leaves a group it did not start).
+    dist.init_process_group("gloo", init_method="env://")
+    seen: list[tuple[str, int]] = []
+    original = FrameDataset.__getitem__
+
+    def recording(self: FrameDataset, row: int) -> object:
+        seen.append((self.split.value, row))
+        return original(self, row)
+
+    FrameDataset.__getitem__ = recording  # type: ignore[assignment,method-assign]
+    first = train(_config(Path(root), Path(out), PER_RANK_BATCH, 1), show_progress=False)
+    second = train(
+        _config(Path(root), Path(out), PER_RANK_BATCH, 2), resume=True, show_progress=False
+    )
+    dist.destroy_process_group()
+    report = {
+        "seen": seen,
+        "epochs_run": [first.epochs_run, second.epochs_run],
+        "val": [first.last_val_loss, second.last_val_loss],
+        "global_batch": second.global_batch,
+    }
+    Path(trace, f"rank{rank}.json").write_text(json.dumps(report))
+
+
+def _spawn(root: Path, out: Path, trace: Path, timeout_s: float = 240.0) -> None:
+    ctx = start_processes(  # type: ignore[no-untyped-call]
+        _rank_main,
+        args=(free_port(), str(root), str(out), str(trace)),
+        nprocs=WORLD,
+        join=False,
+        start_method="spawn",
+    )
+    deadline = time.monotonic() + timeout_s
+    while not ctx.join(timeout=1.0):
+        if time.monotonic() > deadline:
+            for p in ctx.processes:
+                p.kill()
+            pytest.fail(f"the {WORLD} training processes did not finish in {timeout_s} s")
+
+
+def _runs(seen: list[list[object]]) -> list[tuple[str, list[int]]]:
+    """The trace cut into runs of one split: (split, rows) per training or validation pass."""
+    out: list[tuple[str, list[int]]] = []
+    for split, row in seen:
+        assert isinstance(split, str) and isinstance(row, int)
+        if not out or out[-1][0] != split:
+            out.append((split, []))
+        out[-1][1].append(row)
+    return out
+
+
+@pytest.fixture(scope="module")
+def two_rank_run(tiny_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    base = tmp_path_factory.mktemp("ddp")
+    (base / "trace").mkdir()
+    _spawn(tiny_dataset, base / "run", base / "trace")
+    return base
+
+
+def test_ranks_see_disjoint_shards_of_each_pass(two_rank_run: Path, tiny_dataset: Path) -> None:
+    traces = [json.loads((two_rank_run / "trace" / f"rank{r}.json").read_text()) for r in (0, 1)]
+    passes = [_runs(t["seen"]) for t in traces]
+    # Epoch 0 (first call), epoch 1 (the resumed call): a train and a val pass each.
+    assert [s for s, _ in passes[0]] == [s for s, _ in passes[1]] == ["train", "val"] * 2
+    n_train = len(FrameDataset(tiny_dataset, "train", load_images=False))
+    n_val = len(FrameDataset(tiny_dataset, "val", load_images=False))
+    for (split, rows0), (_, rows1) in zip(passes[0], passes[1], strict=True):
+        assert not set(rows0) & set(rows1), f"{split}: ranks shared rows"
+        assert len(rows0) == len(rows1)
+        total = n_train if split == "train" else n_val
+        assert sorted(rows0 + rows1) == list(range(total)), split
+    # The two training epochs were shuffled differently but identically on both ranks.
+    assert passes[0][0][1] != passes[0][2][1]
+    assert traces[0]["val"] == traces[1]["val"]
+    assert traces[0]["epochs_run"] == [1, 1]
+    assert traces[0]["global_batch"] == WORLD * PER_RANK_BATCH
+
+
+def test_rank_zero_alone_writes_the_run(two_rank_run: Path) -> None:
+    rows = [json.loads(x) for x in RunPaths(two_rank_run / "run").metrics.read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [0, 1]
+    assert all(r["global_batch"] == WORLD * PER_RANK_BATCH for r in rows)
+    assert read_run_config(two_rank_run / "run").train.world_size == WORLD
+
+
+def test_losses_match_one_process_with_the_global_batch(
+    two_rank_run: Path, tiny_dataset: Path, tmp_path: Path
+) -> None:
+    single = tmp_path / "single"
+    train(_config(tiny_dataset, single, WORLD * PER_RANK_BATCH, 2), show_progress=False)
+
+    def read(run: Path) -> list[dict[str, float]]:
+        return [json.loads(x) for x in RunPaths(run).metrics.read_text().splitlines()]
+
+    ddp, one = read(two_rank_run / "run"), read(single)
+    assert [r["step"] for r in ddp] == [r["step"] for r in one] == [6, 12]
+    for key in ("train_loss", "val_loss"):
+        np.testing.assert_allclose(
+            [r[key] for r in ddp], [r[key] for r in one], rtol=LOSS_RTOL, err_msg=key
+        )
+
+
+def test_checkpoint_continues_in_one_process(
+    two_rank_run: Path, tiny_dataset: Path, tmp_path: Path
+) -> None:
+    run = load_run(two_rank_run / "run", device="cpu")
+    pred = predict(run, tiny_dataset, "val", batch_size=32)
+    assert np.all(np.isfinite(pred.force_n))
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for name in ("config.json", "metrics.jsonl", "checkpoints"):
+        src = two_rank_run / "run" / name
+        if src.is_dir():
+            (copy / name).mkdir()
+            for f in src.iterdir():
+                (copy / name / f.name).write_bytes(f.read_bytes())
+        else:
+            (copy / name).write_bytes(src.read_bytes())
+    cfg = _config(tiny_dataset, copy, WORLD * PER_RANK_BATCH, 3)
+    resumed = train(cfg, resume=True, show_progress=False)
+    assert resumed.epochs_run == 1 and resumed.steps == 18 and resumed.world_size == 1
+
+
+def test_sampler_shards_trim_training_and_keep_every_validation_row(tiny_dataset: Path) -> None:
+    rows = FrameDataset(tiny_dataset, "train", load_images=False).rows
+    n = len(rows)
+    for world in (3, 5):
+        shards = []
+        for rank in range(world):
+            s = RowGroupSampler(rows, shuffle=True, seed=4, window=2)
+            s.shard(rank, world, even=True)
+            s.set_epoch(1)
+            shards.append(list(s))
+            assert len(shards[-1]) == len(s) == n // world
+        flat = [i for sh in shards for i in sh]
+        assert len(set(flat)) == len(flat) == n - n % world
+        whole = RowGroupSampler(rows, shuffle=True, seed=4, window=2)
+        whole.set_epoch(1)
+        assert set(flat) <= set(whole)
+        val = []
+        for rank in range(world):
+            s = RowGroupSampler(rows, shuffle=False, seed=4)
+            s.shard(rank, world, even=False)
+            val += list(s)
+            assert len(list(s)) == len(s)
+        assert sorted(val) == list(range(n))
+
+
+def test_the_launcher_repeats_the_options_without_nproc() -> None:
+    import typer.main
+
+    from cli.app import app
+
+    command = typer.main.get_command(app).commands["train"]  # type: ignore[attr-defined]
+    ctx = command.make_context(
+        "train",
+        ["-d", "ds", "-m", "s", "-o", "out", "--nproc", "2", "--no-amp", "-q", "--seed", "3"],
+    )
+    args = command_args(command.params, ctx.params)
+    assert "--nproc" not in args
+    assert args[:6] == ["--dataset", "ds", "--model", "s", "--out", "out"]
+    assert "--no-amp" in args and "--quiet" in args and "--resume" not in args
+    assert args[args.index("--seed") + 1] == "3"
+    argv = torchrun_argv(2, args, 12345)
+    assert "--nproc-per-node=2" in argv and "--master-addr=127.0.0.1" in argv
+    assert argv[argv.index("-m", 3) + 1 :][:2] == ["cli.commands.train_launch", "train"]
