@@ -20,10 +20,10 @@ partial epoch is still validated and recorded. On CUDA with ``amp`` the forward 
 Under ``torchrun`` (:mod:`estimators.distributed`) every process trains a
 ``DistributedDataParallel`` replica on its shard of each epoch's shuffle; ``batch_size`` is
 per process, so the global batch (recorded as ``global_batch`` in each metrics row) is
-``batch_size × world_size`` and gradients are averaged over it. On CUDA BatchNorm layers
-become ``SyncBatchNorm``, which makes the step the one a single process takes with the
-global batch; on CPU (gloo) torch has no SyncBatchNorm, so each process normalises its
-own share of the batch. Validation is split the same way: each rank scores a disjoint
+``batch_size × world_size`` and gradients are averaged over it. BatchNorm layers become
+``SyncBatchNorm`` on CUDA and :class:`estimators.syncbn.GroupBatchNorm` on CPU (torch's is
+CUDA-only), so each step is the one a single process takes with the global batch, up to
+float rounding. Validation is split the same way: each rank scores a disjoint
 shard and the sums are added up, so every rank gets the whole split's loss in 1/N of the
 time. Only rank 0 writes the run directory.
 """
@@ -57,7 +57,7 @@ from torch import Tensor, nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
-from estimators import distributed
+from estimators import distributed, syncbn
 from estimators.backbone import load_pretrained
 from estimators.data import (
     SHUFFLE_ROW_GROUPS,
@@ -317,10 +317,12 @@ def _network(config: TrainConfig, ctx: distributed.DistContext, dev: torch.devic
         bb = backbone_of(model)
         if bb is not None:
             load_pretrained(bb, Path(config.pretrained))
+    # BatchNorm statistics over the global batch, with BatchNorm's parameter and buffer names
+    # (checkpoints load into the plain network). torch's SyncBatchNorm is CUDA-only.
     if ctx.distributed and dev.type == "cuda":
-        # Same parameters and buffers (so checkpoints still load into BatchNorm), statistics
-        # over the global batch. Not on CPU: DistributedDataParallel refuses it there.
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)  # type: ignore[no-untyped-call]
+    elif ctx.distributed:
+        model = syncbn.convert(model)
     return model.to(dev)
 
 

@@ -3,13 +3,13 @@
 Each rank records which rows its dataset was asked for; the run directory is written by rank 0
 alone; the run resumes under the two processes and its checkpoint loads into one process.
 
-Tolerance of the loss comparison: on CPU torch has no SyncBatchNorm, so each rank's BatchNorm
-normalises its 16 rows while the single process normalises 32. That changes every forward
-pass a little (batch statistics over half the rows), and the S network has three BatchNorm
-layers, so the losses drift apart by a few per cent over a dozen steps; 10 % relative
-catches the failures that matter (ranks not averaging gradients train on half the data each
-and differ from the start; a rank that saw the other's rows or only its own validation
-shard reports a different loss) without failing on the BatchNorm difference.
+Tolerance of the loss comparison, 1e-3 relative: the BatchNorm layers normalise over the global
+batch (estimators.syncbn on CPU), so the two runs differ only by float rounding (gradients
+summed across ranks, statistics summed in another order). Adam turns even rounding noise
+into a step of ±lr on weights whose true gradient is zero (the biases in front of
+BatchNorm), which moves the running means that validation uses: measured 1e-4 on
+val_loss, under 1e-7 on train_loss. Per-rank BatchNorm (16 rows each instead of 32) measured
+1-8 %, ranks that did not share gradients or saw the same rows would differ more.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from estimators.train import train
 
 WORLD = 2
 PER_RANK_BATCH = 16
-LOSS_RTOL = 0.10
+LOSS_RTOL = 1e-3
 
 
 def _config(root: Path, out: Path, batch: int, epochs: int) -> TrainConfig:
@@ -219,3 +219,20 @@ def test_the_launcher_repeats_the_options_without_nproc() -> None:
     argv = torchrun_argv(2, args, 12345)
     assert "--nproc-per-node=2" in argv and "--master-addr=127.0.0.1" in argv
     assert argv[argv.index("-m", 3) + 1 :][:2] == ["cli.commands.train_launch", "train"]
+
+
+def test_group_batchnorm_keeps_batchnorm_names_and_acts_alone_like_it() -> None:
+    from estimators.models import build_model
+    from estimators.syncbn import GroupBatchNorm, convert
+
+    torch.manual_seed(0)
+    plain = build_model(ModelConfig(kind=ModelKind.S, s_hidden=(64, 64, 32)))
+    grouped = build_model(ModelConfig(kind=ModelKind.S, s_hidden=(64, 64, 32)))
+    grouped.load_state_dict(plain.state_dict())
+    grouped = convert(grouped)
+    assert any(isinstance(m, GroupBatchNorm) for m in grouped.modules())
+    assert list(grouped.state_dict()) == list(plain.state_dict())
+    state = torch.randn(8, 54)
+    image = torch.empty(0)
+    torch.testing.assert_close(grouped(image, state), plain(image, state))  # no group: plain BN
+    plain.load_state_dict(grouped.state_dict())
