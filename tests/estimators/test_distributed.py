@@ -16,81 +16,58 @@ from __future__ import annotations
 
 import json
 import os
-import time
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-import torch.distributed as dist
-from torch.multiprocessing.spawn import start_processes
 
 from cli.commands.train_launch import command_args, free_port, torchrun_argv
 from estimators.data import FrameDataset, RowGroupSampler
 from estimators.models import ModelConfig, ModelKind
-from estimators.runs import RunPaths, TrainConfig, load_run, predict, read_run_config
+from estimators.runs import RunPaths, load_run, predict, read_run_config
 from estimators.train import train
+from tests.estimators.ddp_rank import PER_RANK_BATCH, WORLD, config
 
-WORLD = 2
-PER_RANK_BATCH = 16
 LOSS_RTOL = 1e-3
 
 
-def _config(root: Path, out: Path, batch: int, epochs: int) -> TrainConfig:
-    model = ModelConfig(kind=ModelKind.S, s_hidden=(64, 64, 32))
-    return TrainConfig(
-        dataset=str(root), out=str(out), model=model, epochs=epochs, batch_size=batch, lr=1e-3
-    )
-
-
-def _rank_main(rank: int, port: int, root: str, out: str, trace: str) -> None:
-    """One training process: joins the group, trains 1 epoch, resumes to 2, saves its trace."""
-    os.environ.update(
-        MASTER_ADDR="127.0.0.1",
-        MASTER_PORT=str(port),
-        RANK=str(rank),
-        LOCAL_RANK=str(rank),
-        WORLD_SIZE=str(WORLD),
-    )
-    torch.set_num_threads(1)
-    # Started here, so that both train() calls use it (train leaves a group it did not start).
-    dist.init_process_group("gloo", init_method="env://")
-    seen: list[tuple[str, int]] = []
-    original = FrameDataset.__getitem__
-
-    def recording(self: FrameDataset, row: int) -> object:
-        seen.append((self.split.value, row))
-        return original(self, row)
-
-    FrameDataset.__getitem__ = recording  # type: ignore[assignment,method-assign]
-    first = train(_config(Path(root), Path(out), PER_RANK_BATCH, 1), show_progress=False)
-    second = train(
-        _config(Path(root), Path(out), PER_RANK_BATCH, 2), resume=True, show_progress=False
-    )
-    dist.destroy_process_group()
-    report = {
-        "seen": seen,
-        "epochs_run": [first.epochs_run, second.epochs_run],
-        "val": [first.last_val_loss, second.last_val_loss],
-        "global_batch": second.global_batch,
-    }
-    Path(trace, f"rank{rank}.json").write_text(json.dumps(report))
-
-
 def _spawn(root: Path, out: Path, trace: Path, timeout_s: float = 240.0) -> None:
-    ctx = start_processes(  # type: ignore[no-untyped-call]
-        _rank_main,
-        args=(free_port(), str(root), str(out), str(trace)),
-        nprocs=WORLD,
-        join=False,
-        start_method="spawn",
-    )
-    deadline = time.monotonic() + timeout_s
-    while not ctx.join(timeout=1.0):
-        if time.monotonic() > deadline:
-            for p in ctx.processes:
+    """Run the ranks as plain subprocesses (not multiprocessing, whose resource tracker would
+    outlive the test as a child of the test process)."""
+    port = str(free_port())
+    repo = Path(__file__).resolve().parents[2]
+    path = os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": path}
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "tests.estimators.ddp_rank",
+                str(r),
+                port,
+                str(root),
+                str(out),
+                str(trace),
+            ],
+            cwd=repo,
+            env=env,
+        )
+        for r in range(WORLD)
+    ]
+    try:
+        codes = [p.wait(timeout=timeout_s) for p in procs]
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the {WORLD} training processes did not finish in {timeout_s} s")
+    finally:
+        for p in procs:
+            if p.poll() is None:
                 p.kill()
-            pytest.fail(f"the {WORLD} training processes did not finish in {timeout_s} s")
+                p.wait()
+    assert codes == [0] * WORLD, f"rank exit codes {codes}"
 
 
 def _runs(seen: list[list[object]]) -> list[tuple[str, list[int]]]:
@@ -142,7 +119,7 @@ def test_losses_match_one_process_with_the_global_batch(
     two_rank_run: Path, tiny_dataset: Path, tmp_path: Path
 ) -> None:
     single = tmp_path / "single"
-    train(_config(tiny_dataset, single, WORLD * PER_RANK_BATCH, 2), show_progress=False)
+    train(config(tiny_dataset, single, WORLD * PER_RANK_BATCH, 2), show_progress=False)
 
     def read(run: Path) -> list[dict[str, float]]:
         return [json.loads(x) for x in RunPaths(run).metrics.read_text().splitlines()]
@@ -171,7 +148,7 @@ def test_checkpoint_continues_in_one_process(
                 (copy / name / f.name).write_bytes(f.read_bytes())
         else:
             (copy / name).write_bytes(src.read_bytes())
-    cfg = _config(tiny_dataset, copy, WORLD * PER_RANK_BATCH, 3)
+    cfg = config(tiny_dataset, copy, WORLD * PER_RANK_BATCH, 3)
     resumed = train(cfg, resume=True, show_progress=False)
     assert resumed.epochs_run == 1 and resumed.steps == 18 and resumed.world_size == 1
 
