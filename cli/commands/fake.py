@@ -8,12 +8,18 @@ import threading
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cli.errors import domain_errors, fail
 from cli.rig_options import fault_plan, parse_size
+
+if TYPE_CHECKING:
+    from acquisition.fakes.base import DeviceFake
+    from acquisition.fakes.faults import FaultPlan
+    from acquisition.sim import SimulatedClip
+    from schemas.rig import RigConfig
 
 
 class FakeDevice(StrEnum):
@@ -112,9 +118,6 @@ def fake(
                     duration,
                 )
         return
-    from acquisition.fakes.base import DeviceFake
-    from acquisition.fakes.dvrk import DvrkFake
-    from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
     from acquisition.sim import simulate_clip
     from schemas.conditions import ClipName
     from schemas.rig import load_rig_config
@@ -125,78 +128,110 @@ def fake(
         config = load_rig_config(rig) if rig is not None else None
         print(f"simulating {clip_name.name} ({clip_seconds:g} s, seed {seed}) ...")
         sim = simulate_clip(clip_name, seed=seed, clip_seconds=clip_seconds, image_size=(64, 36))
-        stop = threading.Event()
         if device is FakeDevice.dvrk:
-            dest = port or (config.psm.port if config else 48051)
-            target = host if config is None else config.psm.bind_host
-            target = "127.0.0.1" if target in ("0.0.0.0", "") else target
-            running: DeviceFake = DvrkFake(
-                sim,
-                host=target,
-                port=dest,
-                faults=plan,
-                version=dvrk_version.value,
-                packed=packed,
-            )
-            form = "packed" if packed else "one datagram per command"
-            what = (
-                f"dVRK {dvrk_version.value} streamer fake sending to udp://{target}:{dest} at "
-                f"200 Hz ({form})"
-            )
+            running, what = _dvrk_fake(sim, config, host, port, plan, dvrk_version, packed)
         elif device is FakeDevice.netft:
-            fs = config.force_sensor if config else None
-            ports = (
-                (fs.rdt_port, fs.http_port, fs.calibration_port)
-                if fs is not None and fs.driver == "netft"
-                else (49152 if port is None else port, http_port, tcp_port)
-            )
-            running = FakeNetFT(
-                wrench_source_from_clip(sim),
-                host=host,
-                rdt_port=ports[0],
-                http_port=ports[1],
-                tcp_port=ports[2],
-                rate_hz=rate,
-                faults=plan,
-            )
-            what = ""
+            running, what = _netft_fake(sim, config, host, (port, http_port, tcp_port), rate, plan)
         else:
-            from acquisition.fakes.netcan import FakeNetCAN
+            running, what = _netcan_fake(sim, config, interface, channel, plan)
+        _serve(running, what, host, duration)
 
-            fs = config.force_sensor if config else None
-            if fs is not None and fs.driver == "netcan":
-                interface, channel = fs.interface, fs.channel
-            running = FakeNetCAN(
-                wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
-            )
-            what = f"Net CANbus fake on {interface}/{channel}"
-        # SIGTERM stops the fake as Ctrl-C does: sockets closed, "stopped", exit 0.
-        main = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
-        try:
-            with running:
-                shown_rate = running.rate_hz if isinstance(running, FakeNetFT) else None
-                if isinstance(running, FakeNetFT):
-                    what = (
-                        f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
-                        f"{running.http_port}, TCP calibration {running.tcp_port}, "
-                        f"{shown_rate} Hz"
-                    )
-                print(f"{what}; Ctrl-C to stop", flush=True)
-                t0 = time.monotonic()
-                try:
-                    while not stop.wait(0.2):
-                        if isinstance(running, FakeNetFT) and running.rate_hz != shown_rate:
-                            shown_rate = running.rate_hz  # a client wrote comrdtrate
-                            print(f"Net F/T fake now at {shown_rate} Hz", flush=True)
-                        if duration is not None and time.monotonic() - t0 >= duration:
-                            break
-                except KeyboardInterrupt:
-                    pass
-        finally:
-            if main:
-                signal.signal(signal.SIGTERM, previous)
-        print("stopped", flush=True)
+
+def _dvrk_fake(
+    sim: SimulatedClip,
+    config: RigConfig | None,
+    host: str,
+    port: int | None,
+    plan: FaultPlan,
+    version: DvrkVersion,
+    packed: bool,
+) -> tuple[DeviceFake, str]:
+    from acquisition.fakes.dvrk import DvrkFake
+
+    dest = port or (config.psm.port if config else 48051)
+    target = host if config is None else config.psm.bind_host
+    target = "127.0.0.1" if target in ("0.0.0.0", "") else target
+    fake = DvrkFake(sim, host=target, port=dest, faults=plan, version=version.value, packed=packed)
+    form = "packed" if packed else "one datagram per command"
+    return fake, (
+        f"dVRK {version.value} streamer fake sending to udp://{target}:{dest} at 200 Hz ({form})"
+    )
+
+
+def _netft_fake(
+    sim: SimulatedClip,
+    config: RigConfig | None,
+    host: str,
+    ports: tuple[int | None, int, int],
+    rate: int,
+    plan: FaultPlan,
+) -> tuple[DeviceFake, str]:
+    from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
+
+    fs = config.force_sensor if config else None
+    rdt, http, tcp = (
+        (fs.rdt_port, fs.http_port, fs.calibration_port)
+        if fs is not None and fs.driver == "netft"
+        else (49152 if ports[0] is None else ports[0], ports[1], ports[2])
+    )
+    fake = FakeNetFT(
+        wrench_source_from_clip(sim),
+        host=host,
+        rdt_port=rdt,
+        http_port=http,
+        tcp_port=tcp,
+        rate_hz=rate,
+        faults=plan,
+    )
+    return fake, ""  # described once started (its ports and rate are known then)
+
+
+def _netcan_fake(
+    sim: SimulatedClip, config: RigConfig | None, interface: str, channel: str, plan: FaultPlan
+) -> tuple[DeviceFake, str]:
+    from acquisition.fakes.netcan import FakeNetCAN
+    from acquisition.fakes.netft import wrench_source_from_clip
+
+    fs = config.force_sensor if config else None
+    if fs is not None and fs.driver == "netcan":
+        interface, channel = fs.interface, fs.channel
+    fake = FakeNetCAN(
+        wrench_source_from_clip(sim), interface=interface, channel=channel, faults=plan
+    )
+    return fake, f"Net CANbus fake on {interface}/{channel}"
+
+
+def _serve(running: DeviceFake, what: str, host: str, duration: float | None) -> None:
+    """Run ``running`` until Ctrl-C, SIGTERM (the same: sockets closed, "stopped", exit 0) or
+    ``duration``; a Net F/T fake's rate is shown again when a client changes it."""
+    from acquisition.fakes.netft import FakeNetFT
+
+    stop = threading.Event()
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
+    try:
+        with running:
+            shown_rate = running.rate_hz if isinstance(running, FakeNetFT) else None
+            if isinstance(running, FakeNetFT):
+                what = (
+                    f"Net F/T fake on {host}: RDT udp {running.rdt_port}, HTTP "
+                    f"{running.http_port}, TCP calibration {running.tcp_port}, {shown_rate} Hz"
+                )
+            print(f"{what}; Ctrl-C to stop", flush=True)
+            t0 = time.monotonic()
+            try:
+                while not stop.wait(0.2):
+                    if isinstance(running, FakeNetFT) and running.rate_hz != shown_rate:
+                        shown_rate = running.rate_hz  # a client wrote comrdtrate
+                        print(f"Net F/T fake now at {shown_rate} Hz", flush=True)
+                    if duration is not None and time.monotonic() - t0 >= duration:
+                        break
+            except KeyboardInterrupt:
+                pass
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
+    print("stopped", flush=True)
 
 
 def _wait(duration_s: float | None) -> None:
