@@ -272,112 +272,112 @@ def export_session(session: Path, out: Path, layout: BagLayout | None = None) ->
 def _write_all(
     reader: SessionReader, sink: BagSink, names: dict[str, str], layout: BagLayout
 ) -> None:
-    f = sink.factory
-    counts: dict[str, int] = {}
-    poses: deque[tuple[float, Any]] = deque(maxlen=16)
-    pending: deque[tuple[float, int, Any]] = deque()
-    frames: dict[tuple[str, int, int], tuple[str, Any]] = {}
-    base_twist = layout.layout == "study"
-    joint_names = {
-        tp.PSM_MEASURED_JS: DVRK17_JOINT_NAMES if layout.layout == "study" else tp.PSM_JOINT_NAMES,
-        tp.PSM_SETPOINT_JS: DVRK17_JOINT_NAMES if layout.layout == "study" else tp.PSM_JOINT_NAMES,
-        tp.JAW_MEASURED_JS: tp.JAW_JOINT_NAMES,
-        tp.JAW_SETPOINT_JS: tp.JAW_JOINT_NAMES,
-    }
+    _Exporter(sink, names, layout).run(reader)
 
-    def stamp(topic: str, value: Any) -> float | None:
-        return None if topic in layout.zero_stamps or value is None else float(value)
 
-    def put(topic: str, msg: Any, t_ns: int) -> None:
-        sink.write(names[topic], _TYPES[topic], msg, t_ns)
+class _Exporter:
+    """Writes one session's messages into a bag: images paired with their frame info, the
+    twist rotated into the base frame for the study's layout (by the pose nearest in time),
+    the PSM streams decimated to the layout's rate."""
 
-    def flush_twists(up_to: float, force: bool = False) -> None:
+    def __init__(self, sink: BagSink, names: dict[str, str], layout: BagLayout) -> None:
+        self.sink = sink
+        self.f = sink.factory
+        self.names = names
+        self.layout = layout
+        self.counts: dict[str, int] = {}
+        self.poses: deque[tuple[float, Any]] = deque(maxlen=16)
+        self.pending: deque[tuple[float, int, Any]] = deque()
+        self.frames: dict[tuple[str, int, int], tuple[str, Any]] = {}
+        self.base_twist = layout.layout == "study"
+        arm_names = DVRK17_JOINT_NAMES if layout.layout == "study" else tp.PSM_JOINT_NAMES
+        self.joint_names = {
+            tp.PSM_MEASURED_JS: arm_names,
+            tp.PSM_SETPOINT_JS: arm_names,
+            tp.JAW_MEASURED_JS: tp.JAW_JOINT_NAMES,
+            tp.JAW_SETPOINT_JS: tp.JAW_JOINT_NAMES,
+        }
+
+    def stamp(self, topic: str, value: Any) -> float | None:
+        return None if topic in self.layout.zero_stamps or value is None else float(value)
+
+    def put(self, topic: str, msg: Any, t_ns: int) -> None:
+        self.sink.write(self.names[topic], _TYPES[topic], msg, t_ns)
+
+    def flush_twists(self, up_to: float, force: bool = False) -> None:
+        pending, poses = self.pending, self.poses
         while pending and (force or pending[0][0] <= up_to or len(pending) > 32):
             instant, t_ns, m = pending.popleft()
             rot = min(poses, key=lambda p: abs(p[0] - instant))[1] if poses else np.eye(3)
             lin = rot @ np.asarray(m["linear_mps"])
             ang = rot @ np.asarray(m["angular_radps"])
-            put(
-                tp.PSM_MEASURED_CV,
-                f.twist(stamp(tp.PSM_MEASURED_CV, m["device_time_s"]), lin, ang),
-                t_ns,
-            )
+            stamp = self.stamp(tp.PSM_MEASURED_CV, m["device_time_s"])
+            self.put(tp.PSM_MEASURED_CV, self.f.twist(stamp, lin, ang), t_ns)
 
-    for topic, t_ns, seq, data in _session_messages(reader):
+    def run(self, reader: SessionReader) -> None:
+        for topic, t_ns, seq, data in _session_messages(reader):
+            if self._skipped(topic):
+                continue
+            if topic in _INFO_OF_IMAGE or topic in _IMAGE_OF_INFO:
+                self.frame(topic, t_ns, seq, data)
+            else:
+                self.message(topic, t_ns, json.loads(data))
+        self.flush_twists(math.inf, force=True)
+        if self.counts.get(tp.PSM_MEASURED_JS, 0) == 0:
+            raise BagImportError(f"{reader.path}: no {tp.PSM_MEASURED_JS} messages to export")
+
+    def _skipped(self, topic: str) -> bool:
         if topic not in _TYPES and topic not in _IMAGE_OF_INFO:
-            continue
-        if topic == tp.PSM_JACOBIAN and not layout.jacobian:
-            continue
+            return True
+        if topic == tp.PSM_JACOBIAN and not self.layout.jacobian:
+            return True
         if topic in _PSM_TOPICS:
-            n = counts.get(topic, 0)
-            counts[topic] = n + 1
-            if n % layout.psm_every:
-                continue
-        if topic in _INFO_OF_IMAGE or topic in _IMAGE_OF_INFO:
-            image_topic = _IMAGE_OF_INFO.get(topic, topic)
-            key = (image_topic, t_ns, seq)
-            kind = "info" if topic in _IMAGE_OF_INFO else "image"
-            other = frames.pop(key, None)
-            if other is None:
-                frames[key] = (kind, data)
-                continue
-            info_b, image_b = (data, other[1]) if kind == "info" else (other[1], data)
-            info = json.loads(info_b)
-            img = CompressedImage.FromString(image_b)
-            frame_id = "camera_left" if image_topic == tp.CAMERA_IMAGE else "camera_right"
-            put(
-                image_topic,
-                f.image(
-                    stamp(image_topic, info.get("device_time_s")),
-                    bytes(img.data),
-                    str(img.format),
-                    frame_id,
-                ),
-                t_ns,
-            )
-            continue
-        m = json.loads(data)
+            n = self.counts.get(topic, 0)
+            self.counts[topic] = n + 1
+            return n % self.layout.psm_every != 0
+        return False
+
+    def frame(self, topic: str, t_ns: int, seq: int, data: bytes) -> None:
+        """One half of a camera frame (image or frame info); written once both are in."""
+        image_topic = _IMAGE_OF_INFO.get(topic, topic)
+        key = (image_topic, t_ns, seq)
+        kind = "info" if topic in _IMAGE_OF_INFO else "image"
+        other = self.frames.pop(key, None)
+        if other is None:
+            self.frames[key] = (kind, data)
+            return
+        info_b, image_b = (data, other[1]) if kind == "info" else (other[1], data)
+        info = json.loads(info_b)
+        img = CompressedImage.FromString(image_b)
+        frame_id = "camera_left" if image_topic == tp.CAMERA_IMAGE else "camera_right"
+        stamp = self.stamp(image_topic, info.get("device_time_s"))
+        self.put(image_topic, self.f.image(stamp, bytes(img.data), str(img.format), frame_id), t_ns)
+
+    def message(self, topic: str, t_ns: int, m: dict[str, Any]) -> None:
+        f, st = self.f, self.stamp(topic, m.get("device_time_s"))
         if topic in (tp.FORCE, tp.PSM_MEASURED_CF):
             frame = "sensor" if topic == tp.FORCE else "body"
-            put(
-                topic,
-                f.wrench(stamp(topic, m["device_time_s"]), m["force_n"], m["torque_nm"], frame),
-                t_ns,
+            self.put(topic, f.wrench(st, m["force_n"], m["torque_nm"], frame), t_ns)
+        elif topic in self.joint_names:
+            joints = f.joints(
+                st, self.joint_names[topic], m["position"], m["velocity"], m["effort"]
             )
-        elif topic in joint_names:
-            put(
-                topic,
-                f.joints(
-                    stamp(topic, m["device_time_s"]),
-                    joint_names[topic],
-                    m["position"],
-                    m["velocity"],
-                    m["effort"],
-                ),
-                t_ns,
-            )
+            self.put(topic, joints, t_ns)
         elif topic == tp.PSM_MEASURED_CP:
-            st = stamp(topic, m["device_time_s"])
-            put(
-                topic,
-                f.pose(st, m["position_m"], m["orientation_xyzw"], m.get("reference_frame", "")),
-                t_ns,
-            )
+            pose = f.pose(st, m["position_m"], m["orientation_xyzw"], m.get("reference_frame", ""))
+            self.put(topic, pose, t_ns)
             instant = st if st is not None else t_ns * 1e-9
-            poses.append((instant, cv.quat_to_matrix(m["orientation_xyzw"])))
-            flush_twists(instant)
+            self.poses.append((instant, cv.quat_to_matrix(m["orientation_xyzw"])))
+            self.flush_twists(instant)
         elif topic == tp.PSM_MEASURED_CV:
-            st = stamp(topic, m["device_time_s"])
-            if base_twist:
-                pending.append((st if st is not None else t_ns * 1e-9, t_ns, m))
-                flush_twists(poses[-1][0] if poses else -math.inf)
+            if self.base_twist:
+                self.pending.append((st if st is not None else t_ns * 1e-9, t_ns, m))
+                self.flush_twists(self.poses[-1][0] if self.poses else -math.inf)
             else:
-                put(topic, f.twist(st, m["linear_mps"], m["angular_radps"]), t_ns)
+                self.put(topic, f.twist(st, m["linear_mps"], m["angular_radps"]), t_ns)
         elif topic == tp.PSM_JACOBIAN:
-            put(topic, f.matrix(m["data"], int(m.get("rows", 6)), int(m.get("cols", 6))), t_ns)
-    flush_twists(math.inf, force=True)
-    if counts.get(tp.PSM_MEASURED_JS, 0) == 0:
-        raise BagImportError(f"{reader.path}: no {tp.PSM_MEASURED_JS} messages to export")
+            matrix = f.matrix(m["data"], int(m.get("rows", 6)), int(m.get("cols", 6)))
+            self.put(topic, matrix, t_ns)
 
 
 def export_sessions(sessions: list[Path], out_dir: Path, *, arm: str = "PSM1") -> list[Path]:
