@@ -22,10 +22,9 @@ scores other datasets with the statistics it was trained on). A standard deviati
 
 from __future__ import annotations
 
-import itertools
 import os
 from collections import OrderedDict
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,12 +35,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 from numpy.typing import NDArray
-from torch.utils.data import Dataset, Sampler
+from torch.utils.data import Dataset
 
 from dataset.errors import DatasetError
 from dataset.shards import iter_split_batches, split_shard_paths
 from estimators.errors import DataError
 from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD
+from estimators.shard_images import ShardImages, decode_bgr
 from schemas.dataset import INFO_FILE, DatasetInfo, load_dataset_info
 from schemas.errors import SchemaError
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
@@ -309,132 +309,6 @@ def collate_samples(samples: Sequence[Sample]) -> Sample:
     return out
 
 
-class _Binary:
-    """One Arrow binary column chunk as NumPy views: value i is ``data[offsets[i]:offsets[i+1]]``
-    (no copy), ``None`` where the row is null."""
-
-    def __init__(self, arr: pa.Array) -> None:
-        if not (pa.types.is_binary(arr.type) or pa.types.is_large_binary(arr.type)):
-            raise TypeError(f"{arr.type} is not binary")
-        width = np.int64 if pa.types.is_large_binary(arr.type) else np.int32
-        _, off_buf, data_buf = arr.buffers()
-        n = len(arr)
-        self.offsets = np.frombuffer(off_buf, dtype=width)[arr.offset : arr.offset + n + 1]
-        self.data: NDArray[np.uint8] = (
-            np.frombuffer(data_buf, dtype=np.uint8)
-            if data_buf is not None
-            else np.zeros(0, np.uint8)
-        )
-        self.valid: NDArray[np.bool_] | None = (
-            np.asarray(arr.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
-            if arr.null_count
-            else None
-        )
-
-    def get(self, i: int) -> NDArray[np.uint8] | None:
-        if self.valid is not None and not self.valid[i]:
-            return None
-        return self.data[int(self.offsets[i]) : int(self.offsets[i + 1])]
-
-
-class _ImageGroup:
-    """The image column of one row group, memory-mapped: per chunk, the ``bytes`` and ``path``
-    fields as zero-copy views of Arrow's offset and data buffers."""
-
-    def __init__(self, col: pa.ChunkedArray, where: str) -> None:
-        if not pa.types.is_struct(col.type):
-            raise DataError(f"{where}: column 'image' is {col.type}, expected struct<bytes, path>")
-        names = [col.type.field(i).name for i in range(col.type.num_fields)]
-        if "bytes" not in names or "path" not in names:
-            raise DataError(f"{where}: column 'image' is {col.type}, expected struct<bytes, path>")
-        self.chunks: list[tuple[_Binary, pa.Array]] = []
-        for chunk in col.chunks:
-            fields = chunk.flatten()  # child arrays with the struct's offset and nulls applied
-            raw = fields[names.index("bytes")]
-            try:
-                self.chunks.append((_Binary(raw), fields[names.index("path")]))
-            except TypeError as exc:
-                raise DataError(f"{where}: image bytes field is {raw.type}: {exc}") from exc
-        self.starts = np.cumsum([0] + [len(c) for c in col.chunks])
-
-    def get(self, row: int) -> tuple[NDArray[np.uint8] | None, pa.Array, int]:
-        k = int(np.searchsorted(self.starts, row, side="right")) - 1
-        i = row - int(self.starts[k])
-        data, paths = self.chunks[k]
-        return data.get(i), paths, i
-
-
-class _ImageSource:
-    """Reads image bytes by row, a row group at a time, with an LRU of row groups. Shards are
-    memory-mapped and opened lazily, and forgotten when the process changes (DataLoader
-    workers); an image is a view of the mapped row group, not a copy."""
-
-    def __init__(self, root: Path, rows: SplitRows, cache_row_groups: int) -> None:
-        self.root = root
-        self.rows = rows
-        self.cache_size = max(1, cache_row_groups)
-        self._pid = -1
-        self._files: dict[int, pq.ParquetFile] = {}
-        self._cache: OrderedDict[tuple[int, int], _ImageGroup] = OrderedDict()
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_pid"], state["_files"], state["_cache"] = -1, {}, OrderedDict()
-        return state
-
-    def _group(self, shard: int, rg: int) -> _ImageGroup:
-        if self._pid != os.getpid():
-            self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
-        key = (shard, rg)
-        hit = self._cache.get(key)
-        if hit is not None:
-            self._cache.move_to_end(key)
-            return hit
-        path = self.rows.shard_paths[shard]
-        try:
-            pf = self._files.get(shard)
-            if pf is None:
-                pf = self._files[shard] = pq.ParquetFile(path, memory_map=True)
-            col = pf.read_row_group(rg, columns=["image"]).column("image")
-        except (OSError, pa.ArrowException) as exc:
-            raise DataError(f"{path} row group {rg}: cannot read images: {exc}") from exc
-        got = _ImageGroup(col, f"{path} row group {rg}")
-        self._cache[key] = got
-        while len(self._cache) > self.cache_size:
-            self._cache.popitem(last=False)
-        return got
-
-    def image_buffer(self, row: int) -> tuple[NDArray[np.uint8], str]:
-        """The encoded image of a split row (a read-only view) and where it came from."""
-        r = self.rows
-        shard, rg, off = int(r.shard[row]), int(r.row_group[row]), int(r.offset[row])
-        raw, paths, i = self._group(shard, rg).get(off)
-        where = f"{r.shard_paths[shard]} row group {rg} row {off} ({r.clip[row]})"
-        if raw is None:
-            rel = paths[i].as_py()
-            if not rel:
-                raise DataError(f"{where}: image has neither bytes nor path")
-            try:
-                raw = np.frombuffer((self.root / rel).read_bytes(), dtype=np.uint8)
-            except OSError as exc:
-                raise DataError(f"{where}: image file {rel}: {exc.strerror}") from exc
-        return raw, where
-
-    def image_bytes(self, row: int) -> tuple[bytes, str]:
-        """The encoded image of a split row as ``bytes`` (a copy) and where it came from."""
-        raw, where = self.image_buffer(row)
-        return raw.tobytes(), where
-
-
-def decode_bgr(buf: NDArray[np.uint8], where: str, grey: bool = False) -> NDArray[np.uint8]:
-    """Decode encoded image bytes (a NumPy view) to BGR (H, W, 3) or grey (H, W) uint8."""
-    flag = cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR
-    img = cv2.imdecode(buf, flag) if buf.size else None
-    if img is None:
-        raise DataError(f"{where}: image bytes do not decode ({buf.size} bytes)")
-    return np.asarray(img, dtype=np.uint8)
-
-
 class FrameDataset(Dataset[Sample]):
     """One sample per row of ``split``: image (S, S, 3) uint8 in OpenCV's BGR order, as
     decoded (or an empty tensor when ``load_images`` is False, for S), state (54,) z-scored
@@ -472,7 +346,7 @@ class FrameDataset(Dataset[Sample]):
         self.load_images = load_images
         self.state_z = ablate_state(self.norm.state(self.rows.state), self.ablate)
         self.force_z = self.norm.force(self.rows.force_n)
-        self._images = _ImageSource(self.root, self.rows, cache_row_groups)
+        self._images = ShardImages(self.root, self.rows, cache_row_groups)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -627,107 +501,3 @@ class SequenceDataset(Dataset[Sample]):
             "frame_index": int(self.rows.frame_index[row]),
             "row": row,
         }
-
-
-class _EpochSampler(Sampler[int]):
-    """What both samplers share: ``n`` rows, a per-epoch seeded shuffle, split order when
-    ``shuffle`` is off. Subclasses give the shuffled order in ``_shuffled``.
-
-    Sharded by :meth:`shard` for distributed training: every rank draws the same permutation
-    (it depends only on the seed and the epoch) and keeps every ``world``-th row from position
-    ``rank``, so the ranks' rows are disjoint and batch k of all ranks together is batch k of
-    one process with the global batch. ``even=True`` (training) first trims the order to a
-    multiple of ``world`` (at most ``world - 1`` rows an epoch, different ones each epoch), so
-    every rank runs the same number of steps; ``even=False`` (validation) keeps every row once.
-    """
-
-    def __init__(self, n: int, *, shuffle: bool, seed: int) -> None:
-        self.n = n
-        self.shuffle = shuffle
-        self.seed = seed
-        self.epoch = 0
-        self.rank, self.world, self.even = 0, 1, False
-
-    def set_epoch(self, epoch: int) -> None:
-        """Change the shuffle (call once per epoch)."""
-        self.epoch = epoch
-
-    def shard(self, rank: int, world: int, *, even: bool) -> None:
-        """Keep only rank ``rank``'s share of ``world``; see the class docstring."""
-        if world < 1 or not 0 <= rank < world:
-            raise ValueError(f"rank {rank} of world size {world}")
-        self.rank, self.world, self.even = rank, world, even
-
-    def _kept(self) -> int:
-        return self.n - self.n % self.world if self.even else self.n
-
-    def __len__(self) -> int:
-        kept = self._kept()
-        return max(0, -(-(kept - self.rank) // self.world))
-
-    def __iter__(self) -> Iterator[int]:
-        if not self.shuffle:
-            order: Iterator[int] = iter(range(self.n))
-        else:
-            order = self._shuffled(np.random.default_rng((self.seed, self.epoch)))
-        if self.world == 1:
-            return order
-        return itertools.islice(order, self.rank, self._kept(), self.world)
-
-    def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
-        raise NotImplementedError
-
-
-class RowGroupSampler(_EpochSampler):
-    """A shuffle that stays local enough for the image cache: row groups in random order, rows
-    shuffled within windows of ``window`` row groups. ``window=None`` shuffles the whole split
-    (for S, which reads no images). With ``shuffle=False`` rows come in split order.
-
-    A row group holds consecutive frames of one clip, so the window also sets how many clips a
-    batch mixes. It has to be wide: with one or two clips per batch, BatchNorm trains on each
-    clip's own statistics and evaluates on the split's, and the networks generalise badly.
-    """
-
-    def __init__(
-        self, rows: SplitRows, *, shuffle: bool, seed: int, window: int | None = SHUFFLE_ROW_GROUPS
-    ) -> None:
-        super().__init__(len(rows), shuffle=shuffle, seed=seed)
-        key = rows.shard * (int(rows.row_group.max(initial=0)) + 1) + rows.row_group
-        _, inverse = np.unique(key, return_inverse=True)
-        self.groups = [
-            np.flatnonzero(inverse == g) for g in range(int(inverse.max(initial=-1)) + 1)
-        ]
-        self.window = len(self.groups) if window is None else max(1, window)
-
-    def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
-        order = rng.permutation(len(self.groups))
-        for start in range(0, len(order), self.window):
-            block = np.concatenate([self.groups[g] for g in order[start : start + self.window]])
-            yield from (int(i) for i in rng.permutation(block))
-
-
-class ClipSampler(_EpochSampler):
-    """Clips in random order, ``window`` clips at a time, their rows shuffled together (keeps
-    :class:`SequenceDataset`'s clip cache, which should hold ``window`` clips, warm while each
-    batch mixes several clips). With ``shuffle=False`` rows come in split order."""
-
-    def __init__(
-        self,
-        by_clip: dict[str, NDArray[np.int64]],
-        *,
-        shuffle: bool,
-        seed: int,
-        window: int = SHUFFLE_CLIPS,
-    ) -> None:
-        super().__init__(sum(len(v) for v in by_clip.values()), shuffle=shuffle, seed=seed)
-        self.by_clip = by_clip
-        self.window = max(1, window)
-
-    def _shuffled(self, rng: np.random.Generator) -> Iterator[int]:
-        names = sorted(self.by_clip)
-        order = rng.permutation(len(names))
-        for start in range(0, len(order), self.window):
-            block = np.concatenate(
-                [self.by_clip[names[c]] for c in order[start : start + self.window]]
-            )
-            yield from (int(i) for i in rng.permutation(block))

@@ -32,7 +32,6 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from estimators.data import (
-    ClipSampler,
     FrameDataset,
     Normalisation,
     SequenceDataset,
@@ -43,6 +42,7 @@ from estimators.data import (
 from estimators.errors import CheckpointError, RunDirError
 from estimators.imageinput import prepare_images
 from estimators.models import ModelConfig, ModelKind, build_model
+from estimators.samplers import ClipSampler
 from schemas.dataset import INFO_FILE
 from schemas.features import Ablation
 from schemas.files import atomic_path, sha256_file, write_bytes_atomic

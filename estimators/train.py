@@ -62,10 +62,8 @@ from estimators import distributed, syncbn
 from estimators.backbone import load_pretrained
 from estimators.data import (
     SHUFFLE_ROW_GROUPS,
-    ClipSampler,
     FrameDataset,
     Normalisation,
-    RowGroupSampler,
     SequenceDataset,
     collate_samples,
     load_info,
@@ -86,6 +84,7 @@ from estimators.runs import (
     save_checkpoint,
     write_run_config,
 )
+from estimators.samplers import ClipSampler, RowGroupSampler
 
 #: Study learning rates per model.
 DEFAULT_LR: dict[ModelKind, float] = {

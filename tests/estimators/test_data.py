@@ -15,16 +15,15 @@ import torch
 from torch.utils.data import DataLoader
 
 from estimators.data import (
-    ClipSampler,
     FrameDataset,
     Normalisation,
-    RowGroupSampler,
     SequenceDataset,
-    _ImageGroup,
     loader_worker_init,
 )
 from estimators.errors import DataError
 from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD, prepare_images
+from estimators.samplers import ClipSampler, RowGroupSampler
+from estimators.shard_images import _ImageGroup
 from schemas.features import ABLATION_INDICES, N_STATE, STATE_FEATURES, Ablation
 
 

@@ -25,9 +25,10 @@ import pytest
 import torch
 
 from cli.commands.train_launch import command_args, free_port, torchrun_argv
-from estimators.data import FrameDataset, RowGroupSampler
+from estimators.data import FrameDataset
 from estimators.models import ModelConfig, ModelKind
 from estimators.runs import RunPaths, load_run, predict, read_run_config
+from estimators.samplers import RowGroupSampler
 from estimators.train import train
 from tests.estimators.ddp_rank import PER_RANK_BATCH, WORLD, config
 
