@@ -87,9 +87,9 @@ def record_at(buf: Buffer, offset: int, limit: int) -> tuple[int, int, int]:
     return opcode, body, end
 
 
-def _decompress(offset: int, compression: str, data: bytes, size: int) -> bytes:
+def _decompress(offset: int, compression: str, data: bytes | memoryview, size: int) -> bytes:
     if compression == "":
-        return data
+        return bytes(data)
     if compression == "zstd":
         import zstandard
 
@@ -107,8 +107,46 @@ def _decompress(offset: int, compression: str, data: bytes, size: int) -> bytes:
     raise RecordDamageError(offset, f"unknown chunk compression {compression!r}")
 
 
+CHUNK_PREFIX = struct.Struct("<QQQII")
+"""A Chunk record's body before its compression name: message start and end times ns (u64),
+uncompressed size (u64), uncompressed CRC-32 (u32), the name's byte length (u32); then the name,
+the compressed records' byte length (u64) and the compressed records."""
+
+
+def chunk_header(buf: Buffer, offset: int, body: int, end: int) -> tuple[Chunk, int, int]:
+    """The Chunk record whose body is ``buf[body:end]``, without its bytes (``data`` is ``b""``),
+    and where its compressed records lie (start, end): read in place, not copied, because chunks
+    are the bulk of a file."""
+    size = CHUNK_PREFIX.size
+    if end - body < size:
+        raise RecordDamageError(offset, "chunk record too short")
+    start_ns, end_ns, usize, crc, name_len = CHUNK_PREFIX.unpack_from(buf, body)
+    pos = body + size
+    if pos + name_len + 8 > end:
+        raise RecordDamageError(offset, "chunk record too short for its compression name")
+    try:
+        compression = bytes(buf[pos : pos + name_len]).decode()
+    except UnicodeDecodeError as exc:
+        raise RecordDamageError(offset, f"chunk compression name is not UTF-8: {exc}") from exc
+    pos += name_len
+    (data_len,) = struct.unpack_from("<Q", buf, pos)
+    pos += 8
+    if pos + data_len > end:
+        raise RecordDamageError(offset, "chunk records run past the chunk record's end")
+    chunk = Chunk(
+        compression=compression,
+        data=b"",
+        message_end_time=end_ns,
+        message_start_time=start_ns,
+        uncompressed_crc=crc,
+        uncompressed_size=usize,
+    )
+    return chunk, pos, pos + data_len
+
+
 def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]:
-    """The Chunk record at ``offset``, its decompressed records, and the record's end offset.
+    """The Chunk record at ``offset`` (its ``data`` left empty), its decompressed records, and
+    the record's end offset. The compressed bytes are decompressed from ``buf`` in place.
 
     Raises ``RecordDamageError`` when the record is cut off, does not decompress to its stated size,
     or fails its CRC.
@@ -116,12 +154,16 @@ def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]
     opcode, body, end = record_at(buf, offset, limit)
     if opcode != Opcode.CHUNK:
         raise RecordDamageError(offset, f"expected a chunk record, found opcode {opcode:#x}")
+    chunk, start, stop = chunk_header(buf, offset, body, end)
     try:
-        chunk: Chunk = parse_record(Chunk, buf, body, end)
-        data = _decompress(offset, chunk.compression, chunk.data, chunk.uncompressed_size)
+        with memoryview(buf) as view, view[start:stop] as compressed:
+            if chunk.compression == "":
+                data = bytes(compressed)
+            else:
+                data = _decompress(offset, chunk.compression, compressed, chunk.uncompressed_size)
     except RecordDamageError:
         raise
-    except Exception as exc:  # struct.error, UnicodeDecodeError, zstandard.ZstdError, ...
+    except Exception as exc:  # zstandard.ZstdError, lz4's errors, ...
         raise RecordDamageError(offset, f"chunk does not decompress: {exc}") from exc
     if len(data) != chunk.uncompressed_size:
         raise RecordDamageError(
