@@ -31,11 +31,11 @@ from dataset.jobs import (
     WORK_DIR,
     ClipJob,
     ClipSummary,
-    check_source,
     load_cached,
     plan_jobs,
     read_cached_rows,
     resolve_sessions_root,
+    source_checked,
     store_cached,
 )
 from dataset.shards import SplitShardWriter, shard_schema
@@ -200,12 +200,18 @@ def _process_images(
 
 
 def run_job(job: ClipJob, progress: ClipProgress | None = None) -> ClipSummary:
-    """The executor's task: check the source, reuse the cached clip or curate and cache it."""
-    check_source(job)
-    cached = load_cached(job)
-    if cached is not None:
-        return cached
-    result = curate_clip(job.source, job.params, job.trim, progress, job.camera_latency_s)
+    """The executor's task: check the source, reuse the cached clip or curate and cache it.
+
+    The source's hash is checked beside curating it (``source_checked``), and always before
+    anything is cached or returned.
+    """
+    with source_checked(job) as check:
+        cached = load_cached(job)
+        if cached is not None:
+            check.result()
+            return cached
+        result = curate_clip(job.source, job.params, job.trim, progress, job.camera_latency_s)
+        check.result()
     store_cached(job, result.table, result.summary)
     return result.summary
 

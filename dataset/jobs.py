@@ -9,6 +9,9 @@ was computed under; an interrupted run resumes from every whole, matching cache 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,6 +127,28 @@ def check_source(job: ClipJob) -> None:
             f"clip {job.clip}: {job.source} has sha256 {actual}, the manifest says {job.sha256}; "
             "the source changed since the manifest was built"
         )
+
+
+@contextmanager
+def source_checked(job: ClipJob) -> Iterator[Future[None]]:
+    """``check_source`` on a thread beside the block (hashlib and file reads release the GIL,
+    so the hash overlaps reading and decoding instead of adding a pass before them).
+
+    The block calls ``result()`` on the future before it trusts what it read; leaving the block
+    with an error waits for the check too, and a changed source is the error raised then (the
+    block's own error, e.g. a chunk that no longer decompresses, is its cause).
+    """
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"sha256-{job.clip}")
+    check = pool.submit(check_source, job)
+    try:
+        yield check
+    except BaseException as exc:
+        source_error = check.exception()
+        if source_error is not None and source_error is not exc:
+            raise source_error from exc
+        raise
+    finally:
+        pool.shutdown(wait=True)
 
 
 def load_cached(job: ClipJob) -> ClipSummary | None:

@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 
 from dataset.align import align_clip
-from dataset.curate import CurationEvent, curate_clip, curate_dataset
+from dataset.curate import CurationEvent, curate_clip, curate_dataset, run_job
 from dataset.errors import OutputExistsError, SourceChangedError
 from dataset.images import decode
+from dataset.jobs import WORK_DIR, ClipJob, plan_jobs
 from dataset.shards import read_split
 from dataset.stats import RunningStats
 from schemas.dataset import CurationParameters, DatasetInfo, QualityFlag, load_dataset_info
-from schemas.manifest import Split, Trim
+from schemas.manifest import Split, Trim, load_manifest
 from sessions.reader import SessionReader
 from tests.dataset import fixtures_curation as fx
 
@@ -196,6 +197,41 @@ def test_a_changed_source_is_refused_naming_clip_and_file(sessions: Path, tmp_pa
     with pytest.raises(SourceChangedError, match=r"clip L2_M1_T1_01: .*L2_M1_T1_01\.mcap"):
         curate_dataset(manifest, tmp_path / "out", PARAMS)
     assert not list((tmp_path / "out").rglob("shard-*.parquet"))
+
+
+def _one_job(copy: Path, tmp_path: Path) -> ClipJob:
+    manifest = fx.write_manifest(copy, ASSIGNMENT, tmp_path / "manifest.json")
+    jobs = plan_jobs(load_manifest(manifest), copy, PARAMS, tmp_path / "out" / WORK_DIR)
+    return next(j for j in jobs if j.clip == "L2_M1_T1_01")
+
+
+@pytest.mark.filterwarnings("ignore:.*damaged or truncated")
+def test_a_source_cut_short_is_refused_as_changed_and_nothing_is_cached(
+    sessions: Path, tmp_path: Path
+) -> None:
+    # The hash is checked beside reading: whatever reading the cut file does (salvage, or an
+    # error of its own), the changed source is what is reported, and no result is cached.
+    copy = tmp_path / "sessions"
+    shutil.copytree(sessions, copy)
+    job = _one_job(copy, tmp_path)
+    data = job.source.read_bytes()
+    job.source.write_bytes(data[: len(data) // 2])
+    with pytest.raises(SourceChangedError, match="L2_M1_T1_01"):
+        run_job(job)
+    assert not job.cache_path.exists()
+
+
+def test_a_cached_clip_whose_source_changed_is_refused(sessions: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "sessions"
+    shutil.copytree(sessions, copy)
+    job = _one_job(copy, tmp_path)
+    first = run_job(job)
+    assert job.cache_path.exists() and not first.cached
+    assert run_job(job).cached
+    with open(job.source, "ab") as f:
+        f.write(b"\0")
+    with pytest.raises(SourceChangedError, match="the source changed"):
+        run_job(job)
 
 
 def test_no_crop_keeps_the_recorded_png_bytes(sessions: Path) -> None:
