@@ -175,7 +175,7 @@ def store_cached(job: ClipJob, table: pa.Table, summary: ClipSummary) -> None:
         {**(table.schema.metadata or {}), _CACHE_KEY: entry.encode()}
     )
     job.cache_path.parent.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(tagged, job.cache_path)
+    write_table_atomic(tagged, job.cache_path, digest=False)
 
 
 def read_cached_rows(job: ClipJob) -> pa.Table:

@@ -95,8 +95,12 @@ def _column_compression() -> dict[str, str]:
     return out
 
 
-def write_table_atomic(table: pa.Table, path: Path) -> tuple[str, int]:
-    """Write ``table`` to ``path`` via a temporary name; returns (sha256, size in bytes)."""
+def write_table_atomic(table: pa.Table, path: Path, *, digest: bool = True) -> tuple[str, int]:
+    """Write ``table`` to ``path`` via a temporary name; returns (sha256, size in bytes).
+
+    ``digest=False`` skips hashing the written file (the sha256 returned is ``""``), for files
+    nobody records a hash of, such as the per-clip cache.
+    """
     codecs = _column_compression()
     try:
         with atomic_path(path) as tmp:
@@ -114,11 +118,11 @@ def write_table_atomic(table: pa.Table, path: Path) -> tuple[str, int]:
                 write_statistics=True,
                 version="2.6",
             )
-            digest = sha256_file(tmp)
+            sha = sha256_file(tmp) if digest else ""
             size = tmp.stat().st_size
     except OSError as exc:
         raise ShardError(f"{path}: cannot write shard: {exc.strerror or exc}") from exc
-    return digest, size
+    return sha, size
 
 
 def row_bytes(table: pa.Table) -> list[int]:
