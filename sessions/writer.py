@@ -29,6 +29,9 @@ from schemas.version import software_version
 from sessions.errors import SessionExistsError, SessionWriteError
 from sessions.files import PROFILE, partial_path
 
+#: Chunk compression by name.
+CHUNK_COMPRESSION = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+
 
 class SessionWriter:
     """Writes one session file. Use as a context manager; ``finish()`` makes it final.
@@ -46,7 +49,13 @@ class SessionWriter:
         chunk_span_s: float = 1.0,
         chunk_size_bytes: int = 4 * 1024 * 1024,
         fsync: bool = False,
+        compression: str = "zstd",
     ) -> None:
+        """``compression``: ``zstd`` (the default) or ``none``, for every chunk; ``none`` suits
+        writers whose bytes are mostly already-compressed images (JPEG does not shrink, and
+        zstd spends ~2 ns a byte finding that out)."""
+        if compression not in CHUNK_COMPRESSION:
+            raise ValueError(f"chunk compression {compression!r}: expected one of zstd, none")
         self.path = Path(path)
         self.partial = partial_path(self.path)
         for p in (self.path, self.partial):
@@ -60,7 +69,7 @@ class SessionWriter:
         self._chunk_span_ns = int(chunk_span_s * 1e9)
         self._fsync = fsync
         self._writer = Writer(
-            self._stream, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD
+            self._stream, chunk_size=chunk_size_bytes, compression=CHUNK_COMPRESSION[compression]
         )
         self._writer.start(profile=PROFILE, library=f"forcekit {software_version()}")
         self._schemas: dict[str, int] = {}
