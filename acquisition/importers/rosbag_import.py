@@ -23,7 +23,7 @@ from acquisition.importers import conversion as cv
 from acquisition.importers.bags import BagSource, bag_stem, find_bags, sha256_bag
 from acquisition.importers.errors import BagImportError, MissingRoleError, WrongTypeError
 from acquisition.importers.profiles import Resolution, resolve
-from acquisition.importers.session_io import SessionWriter, session_out, software_version
+from acquisition.importers.session_io import SessionSink, session_out_pipelined, software_version
 from schemas import topics as tp
 from schemas.conditions import ClipName
 from schemas.session import CropBox, DeviceInfo, Pose, RigGeometry, SessionInfo
@@ -31,6 +31,10 @@ from sessions.errors import SessionExistsError
 
 #: ``custom_data`` key of a ROS 2 bag exported by forcekit: the original session info (JSON).
 SESSION_CUSTOM_DATA = "forcekit.session"
+#: Chunk compression of imported sessions: none, since their bulk is the bag's JPEG or PNG
+#: frames, which zstd cannot shrink (it only costs ~2 ns a byte to find that out); the JSON
+#: streams are ~2 % of the bytes.
+SESSION_COMPRESSION = "none"
 #: Most twists waiting for the pose of their instant before the nearest pose is used.
 MAX_PENDING_TWISTS = 32
 #: Recent poses kept to find the one of a twist's instant.
@@ -145,7 +149,7 @@ def _session_info(
 class _Streams:
     """Converts each role's messages and writes them; holds the twist/pose pairing."""
 
-    def __init__(self, writer: SessionWriter, res: Resolution, info: SessionInfo, where: str):
+    def __init__(self, writer: SessionSink, res: Resolution, info: SessionInfo, where: str):
         self.w = writer
         self.res = res
         self.where = where
@@ -265,14 +269,16 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
         out = Path(out_dir) / f"{info.clip.name}.mcap"
         if out.exists():
             raise SessionExistsError(f"{out}: a session file is already there; not overwriting")
-        # The bag's hash is taken beside the import (hashlib works outside the GIL).
-        hasher = ThreadPoolExecutor(max_workers=1)
-        sha_future = hasher.submit(sha256_bag, path)
         by_topic: dict[str, list[str]] = {}
         for role, topic in res.topics.items():
             by_topic.setdefault(topic, []).append(role)
-        try:
-            with session_out(out, info) as w:
+        # The session is written by a second process while this one reads the bag, and the
+        # bag's hash is taken on a thread beside both (hashlib works outside the GIL). The
+        # writer starts first: it is forked, and a fork should not copy running threads.
+        with session_out_pipelined(out, info, compression=SESSION_COMPRESSION) as w:
+            hasher = ThreadPoolExecutor(max_workers=1)
+            try:
+                sha_future = hasher.submit(sha256_bag, path)
                 streams = _Streams(w, res, info, str(path))
                 for topic, t_ns, msg in src.messages(by_topic):
                     try:
@@ -293,8 +299,8 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
                     tp.IMPORT_METADATA,
                     _import_record(src, res, streams, sha_future.result()),
                 )
-        finally:
-            hasher.shutdown(wait=True)
+            finally:
+                hasher.shutdown(wait=True)
     span_ns = streams.last_ns - (streams.first_ns or 0)
     return ImportResult(
         source=path,

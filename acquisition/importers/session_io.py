@@ -1,33 +1,69 @@
 """The importer's and exporter's only contact with session files: the one writer and reader.
 
-Everything the importers write goes through ``SessionWriter``; an import that fails removes
+Everything the importers write goes through ``SessionWriter``, in this process (``session_out``)
+or in a child process (``session_out_pipelined``, ``pipe_writer``); an import that fails removes
 its ``.partial`` file, so nothing half-written stays in the output folder.
 """
 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 from collections.abc import Iterator
 from pathlib import Path
 
+from acquisition.importers.pipe_writer import PipeWriter, SessionSink
 from schemas.session import SessionInfo
 from schemas.version import software_version
 from sessions.files import partial_path
 from sessions.reader import SessionReader
 from sessions.writer import SessionWriter
 
-__all__ = ["SessionReader", "SessionWriter", "session_out", "software_version"]
+__all__ = [
+    "SessionReader",
+    "SessionSink",
+    "SessionWriter",
+    "session_out",
+    "session_out_pipelined",
+    "software_version",
+]
 
 
 @contextlib.contextmanager
-def session_out(path: Path, info: SessionInfo) -> Iterator[SessionWriter]:
-    """A writer for ``path`` that renames it into place on success and leaves nothing on error."""
-    writer = SessionWriter(path, info)
+def session_out(
+    path: Path, info: SessionInfo, *, compression: str = "zstd"
+) -> Iterator[SessionWriter]:
+    """A writer for ``path`` that renames it into place on success and leaves nothing on error.
+
+    ``compression``: the chunks' (``SessionWriter``'s ``zstd`` or ``none``).
+    """
+    writer = SessionWriter(path, info, compression=compression)
     try:
         yield writer
     except BaseException:
         with contextlib.suppress(Exception):
             writer.close()
+        partial_path(path).unlink(missing_ok=True)
+        raise
+    writer.finish()
+
+
+@contextlib.contextmanager
+def session_out_pipelined(
+    path: Path, info: SessionInfo, *, compression: str = "zstd"
+) -> Iterator[SessionSink]:
+    """``session_out`` with the writer in a child process (``PipeWriter``), so that writing
+    overlaps reading. Where this process may not have children (it is itself a daemonic
+    worker), the writer stays in-process."""
+    if multiprocessing.current_process().daemon:
+        with session_out(path, info, compression=compression) as inline:
+            yield inline
+        return
+    writer = PipeWriter(path, info, compression=compression)
+    try:
+        yield writer
+    except BaseException:
+        writer.abort()
         partial_path(path).unlink(missing_ok=True)
         raise
     writer.finish()

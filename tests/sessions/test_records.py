@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
 import zlib
 
 import pytest
 import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
 from mcap.records import Chunk, Message, MessageIndex
 
 from sessions.records import (
@@ -72,7 +72,7 @@ def test_chunk_prefix_matches_the_library(compression: str) -> None:
     buf = _chunk_record(records, compression)
     opcode, body, end = record_at(buf, 3, len(buf))
     assert opcode == Opcode.CHUNK and end == len(buf)
-    chunk, start, stop = chunk_header(buf, 3, body, end)
+    chunk, _start, stop = chunk_header(buf, 3, body, end)
     assert (chunk.compression, chunk.message_start_time, chunk.message_end_time) == (
         compression,
         10,
