@@ -54,8 +54,11 @@ def session_out_pipelined(
 ) -> Iterator[SessionSink]:
     """``session_out`` with the writer in a child process (``PipeWriter``), so that writing
     overlaps reading. Where this process may not have children (it is itself a daemonic
-    worker), the writer stays in-process."""
-    if multiprocessing.current_process().daemon:
+    worker) or cannot fork, the writer stays in-process."""
+    if (
+        multiprocessing.current_process().daemon
+        or "fork" not in multiprocessing.get_all_start_methods()
+    ):
         with session_out(path, info, compression=compression) as inline:
             yield inline
         return

@@ -3,6 +3,7 @@ same way: errors raised in the importer, nothing left behind."""
 
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
 
 import cv2
@@ -13,6 +14,7 @@ from acquisition.importers import pipe_writer
 from acquisition.importers.pipe_writer import PipeWriter
 from acquisition.importers.session_io import (
     SessionSink,
+    SessionWriter,
     session_out,
     session_out_pipelined,
 )
@@ -114,3 +116,14 @@ def test_an_existing_partial_is_refused_at_once(tmp_path: Path) -> None:
 def test_unknown_compression_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="chunk compression 'lz5'"):
         PipeWriter(tmp_path / "C.mcap", _info(), compression="lz5")
+
+
+def test_a_daemonic_worker_writes_in_process(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A daemonic process may not have children: the writer stays in it, same file.
+    monkeypatch.setitem(multiprocessing.current_process()._config, "daemon", True)  # type: ignore[attr-defined]
+    with session_out_pipelined(tmp_path / "C.mcap", _info()) as w:
+        assert isinstance(w, SessionWriter)
+        _feed(w, frames=2)
+    assert len(_messages(tmp_path / "C.mcap")) == 2 * 30 + 2
