@@ -35,11 +35,11 @@ from dataset.jobs import (
     ClipJob,
     ClipSummary,
     check_session,
-    check_source,
     load_cached,
     plan_jobs,
     read_cached_rows,
     resolve_sessions_root,
+    source_checked,
     store_cached,
 )
 from dataset.shards import SplitShardWriter, shard_schema
@@ -243,21 +243,27 @@ def _process_images(
 
 
 def run_job(job: ClipJob, progress: ClipProgress | None = None) -> ClipSummary:
-    """The executor's task: check the source's hash, reuse the cached clip or check the
-    source's session metadata against the manifest entry, curate it and cache it."""
-    check_source(job)
-    cached = load_cached(job)
-    if cached is not None:
-        return cached
-    result = curate_clip(
-        job.source,
-        job.params,
-        job.trim,
-        progress,
-        job.camera_latency_s,
-        job.salvage,
-        check_info=partial(check_session, job),
-    )
+    """The executor's task: check the source, reuse the cached clip or curate it (its own
+    session metadata checked against the manifest entry) and cache it.
+
+    The source's hash is checked beside curating it (``source_checked``), and always before
+    anything is cached or returned.
+    """
+    with source_checked(job) as check:
+        cached = load_cached(job)
+        if cached is not None:
+            check.result()
+            return cached
+        result = curate_clip(
+            job.source,
+            job.params,
+            job.trim,
+            progress,
+            job.camera_latency_s,
+            job.salvage,
+            check_info=partial(check_session, job),
+        )
+        check.result()
     store_cached(job, result.table, result.summary)
     return result.summary
 

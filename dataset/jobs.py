@@ -9,6 +9,9 @@ was computed under; an interrupted run resumes from every whole, matching cache 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -152,6 +155,28 @@ def check_session(job: ClipJob, info: SessionInfo) -> None:
         )
 
 
+@contextmanager
+def source_checked(job: ClipJob) -> Iterator[Future[None]]:
+    """``check_source`` on a thread beside the block (hashlib and file reads release the GIL,
+    so the hash overlaps reading and decoding instead of adding a pass before them).
+
+    The block calls ``result()`` on the future before it trusts what it read; leaving the block
+    with an error waits for the check too, and a changed source is the error raised then (the
+    block's own error, e.g. a chunk that no longer decompresses, is its cause).
+    """
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"sha256-{job.clip}")
+    check = pool.submit(check_source, job)
+    try:
+        yield check
+    except BaseException as exc:
+        source_error = check.exception()
+        if source_error is not None and source_error is not exc:
+            raise source_error from exc
+        raise
+    finally:
+        pool.shutdown(wait=True)
+
+
 def load_cached(job: ClipJob) -> ClipSummary | None:
     """The cached summary of ``job`` if a whole, matching result is under ``.work/``."""
     if not job.cache_path.exists():
@@ -176,7 +201,7 @@ def store_cached(job: ClipJob, table: pa.Table, summary: ClipSummary) -> None:
         {**(table.schema.metadata or {}), _CACHE_KEY: entry.encode()}
     )
     job.cache_path.parent.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(tagged, job.cache_path)
+    write_table_atomic(tagged, job.cache_path, digest=False)
 
 
 def read_cached_rows(job: ClipJob) -> pa.Table:
