@@ -37,6 +37,7 @@ from schemas.messages import COMPRESSED_IMAGE_SCHEMA, MESSAGE_TYPES, Message
 from schemas.session import SessionInfo, SimulationTruth
 from sessions.arrays import SessionArrays
 from sessions.assemble import Assembler
+from sessions.checksums import METADATA_CRC_KEY
 from sessions.chunks import ChunkLoader, in_log_time_order, start_order
 from sessions.decode import decode_message, first_errors
 from sessions.errors import (
@@ -110,7 +111,12 @@ class SessionReader:
             """Metadata records and attachments that are damaged or fail their checksum."""
             if self.problems:
                 self._report_problems()
-            self.metadata: dict[str, dict[str, str]] = index.metadata
+            self.metadata: dict[str, dict[str, str]] = {
+                name: {k: v for k, v in values.items() if k != METADATA_CRC_KEY}
+                for name, values in index.metadata.items()
+            }
+            """Each metadata record as written (its ``crc32`` integrity key, checked on
+            opening, left out)."""
             self.attachments: dict[str, bytes] = index.attachments
             self._topic_of: dict[int, str] = {}
             self._schema_of: dict[int, str] = {}

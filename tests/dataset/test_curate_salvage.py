@@ -6,11 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import typer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from cli.commands import curate as curate_cmd
 from dataset.curate import curate_dataset
 from dataset.errors import CurationError
 from schemas.dataset import CurationParameters, load_dataset_info
@@ -65,9 +63,8 @@ def test_salvage_curates_the_intact_chunks_and_records_the_loss(
 def test_cli_refuses_with_one_line_and_salvages_with_the_option(
     manifest: Path, tmp_path: Path
 ) -> None:
-    app = typer.Typer()
-    curate_cmd.register(app)
-    app.command("noop")(lambda: None)  # two commands: typer keeps the subcommand name
+    from cli.app import app  # the whole app: it installs the log handler the lines go through
+
     runner = CliRunner()
     args = ["curate", "--manifest", str(manifest), "--size", "32"]
     refused = runner.invoke(app, [*args, "--out", str(tmp_path / "a")])
