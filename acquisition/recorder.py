@@ -9,9 +9,25 @@ batch is counted as dropped by the recorder (shown in its stream's ``dropped``) 
 blocking the reader for good. The encoders run a little nicer than the readers and the writer,
 so a machine short of CPU loses camera frames (counted) before force or robot-state samples.
 
+Work is done in batches, because waking a thread per datagram (and handing the GIL over each
+time) cost far more than parsing and writing: a reader of a socket-buffered device
+(``Driver.batch_wait_s`` > 0: Net F/T, dVRK) sleeps that long after each read and then drains
+whatever gathered, and the writer wakes every ``WRITE_PERIOD_S`` and drains its whole queue.
+The writer queue's items (what a subscriber to the recorder's samples sees) are:
+
+- ``(stream, list[Sample])``: one reader's batch, in the order its driver parsed it (each
+  sample with its own host receive time, ``Sample.host_time_ns``);
+- ``(stream, _Encoded)``: one encoded camera frame (the raw ``Frame`` and its PNG/JPEG bytes).
+
+The writer writes in log-time order: what it drains waits in a reorder buffer until no thread
+can still deliver anything older (``acquisition.reorder``: each reader's floor, the frames
+still being encoded), at most ``REORDER_LIMIT_S``; so streaming readers see time move forward
+and chunks do not overlap. Each device's reader starts the moment that device is open, so
+nothing waits in a socket while the rest of the rig opens and then arrives with late log times.
+
 The writer closes a chunk every ``FLUSH_SPAN_S`` of log or wall time, so a SIGKILLed recorder
-loses at most about that (``acq recover`` makes the ``.partial`` file a session), and writes a
-``RecorderStatus`` on ``/diagnostics`` once a second.
+loses at most about that plus the reorder hold (``acq recover`` makes the ``.partial`` file a
+session), and writes a ``RecorderStatus`` on ``/diagnostics`` once a second.
 
 A device that falls silent is reported (a warning, its ``silent_s``) while the others go on; it
 is written again as soon as it sends. A device that does not answer when the session starts
@@ -38,6 +54,7 @@ from acquisition.clock import HostClock
 from acquisition.drivers.base import AnyDriver, Frame, Sample, driver_class
 from acquisition.encoding import ImageEncoding, encode_image
 from acquisition.errors import AcquisitionError
+from acquisition.reorder import InFlight, ReorderBuffer
 from schemas import topics
 from schemas.conditions import ClipName
 from schemas.messages import FrameInfo, RecorderStatus, StreamStatus
@@ -55,6 +72,11 @@ FLUSH_SPAN_S = 0.5
 QUEUE_PUT_S = 1.0
 #: Timeout of each driver read, so readers notice a stop promptly (s).
 READ_TIMEOUT_S = 0.1
+#: How often the writer wakes to drain its queue (s): one wake-up per ~100 messages.
+WRITE_PERIOD_S = 0.01
+#: Longest a message waits in the reorder buffer for an older one still being encoded or read
+#: (s): well above the encoders' latency (15-40 ms a 960×540 frame), within the loss budget.
+REORDER_LIMIT_S = 0.5
 #: How much nicer than the readers the image encoders run (see ``_lower_thread_priority``).
 ENCODER_NICENESS = 5
 #: The rig roles, in display order.
@@ -132,6 +154,9 @@ class _Stream:
     silent_since_ns: int | None = None
     history: deque[tuple[float, int]] = field(default_factory=lambda: deque(maxlen=64))
     last_dropped: int = 0
+    floor_ns: int | None = None
+    """Host time (UNIX ns) below which this stream's reader can deliver nothing more: when its
+    current read (or the sleep before it) began. Read by the writer's reorder watermark."""
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add_pending(self, n: int) -> None:
@@ -179,6 +204,7 @@ class Recorder:
         attachments: Mapping[str, bytes] | None = None,
         simulation_truth: SimulationTruth | None = None,
         flush_span_s: float = FLUSH_SPAN_S,
+        reorder_limit_s: float = REORDER_LIMIT_S,
         writer_factory: Callable[[Path, SessionInfo, float], SessionWriter] | None = None,
         stop: threading.Event | None = None,
     ) -> None:
@@ -200,6 +226,12 @@ class Recorder:
             for role, drv in drivers.items()
         }
         self._inbox: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
+        """Reader batches and encoded frames for the writer (shapes: the module docstring)."""
+        self._reorder: ReorderBuffer[tuple[_Stream | None, Any]] = ReorderBuffer(
+            int(reorder_limit_s * 1e9)
+        )
+        self._inflight = InFlight()
+        self._late_reported = 0
         self._images: queue.Queue[Any] = queue.Queue(maxsize=image_queue_size)
         self._stop = stop or threading.Event()
         """Set to end the session (duration, signal, Ctrl-C, or a write error)."""
@@ -230,22 +262,24 @@ class Recorder:
 
     def start(self) -> None:
         """Open every device (refusing to start if one does not answer), create the session
-        file and start the threads."""
+        file and start the threads.
+
+        Each device's reader starts as soon as that device is open, so what a device sends
+        while the others open and the file's header is written is stamped when it arrives
+        (and waits in the writer's queue), not read from a socket's backlog later with late
+        log times."""
         ensure_no_session(self.path)
-        opened: list[AnyDriver] = []
         try:
+            self._start_encoders()
             for stream in self.streams.values():
                 stream.driver.open()
-                opened.append(stream.driver)
+                self._start_reader(stream)
             devices = {role: s.driver.device_info() for role, s in self.streams.items()}
             info = self.info.model_copy(update={"devices": devices})
             self.info = info
             self._writer = self._writer_factory(self.path, info, self.flush_span_s)
         except BaseException:
-            for drv in opened:
-                drv.close()
-            for stream in self.streams.values():
-                stream.driver.close()
+            self._stop_devices()
             raise
         writer = self._writer
         try:
@@ -264,25 +298,42 @@ class Recorder:
             ) from exc
         self._start_s = time.monotonic()
         now_ns = self.clock.now_ns()
-        for stream in self.streams.values():
-            stream.driver.counters.last_receive_ns = now_ns
-            stream.history.append((time.monotonic(), stream.driver.counters.snapshot()[0]))
+        with self._status_lock:
+            for stream in self.streams.values():
+                stream.driver.counters.last_receive_ns = now_ns
+                stream.history.append((time.monotonic(), stream.driver.counters.snapshot()[0]))
         self._writer_thread = threading.Thread(target=self._write_loop, name="recorder-writer")
         self._writer_thread.start()
+
+    def _start_encoders(self) -> None:
         for i in range(self.encoder_threads):
             t = threading.Thread(target=self._encode_loop, name=f"recorder-encoder-{i}")
             t.start()
             self._encoders.append(t)
-        for role, stream in self.streams.items():
-            t = threading.Thread(
-                target=self._read_loop, args=(stream,), name=f"recorder-reader-{role}"
-            )
-            t.start()
-            self._threads.append(t)
 
-    def _abort_start(self) -> None:
+    def _start_reader(self, stream: _Stream) -> None:
+        stream.floor_ns = self.clock.now_ns()
+        t = threading.Thread(
+            target=self._read_loop, args=(stream,), name=f"recorder-reader-{stream.role}"
+        )
+        t.start()
+        self._threads.append(t)
+
+    def _stop_devices(self) -> None:
+        """Stop the readers, close every device (idempotent) and end the encoders."""
+        self._stop_readers.set()
+        for t in self._threads:
+            t.join()
         for stream in self.streams.values():
             stream.driver.close()
+        for _ in self._encoders:
+            self._images.put(_END)
+        for t in self._encoders:
+            t.join()
+        self._encoders.clear()
+
+    def _abort_start(self) -> None:
+        self._stop_devices()
         if self._writer is not None:
             with suppress(SessionWriteError):
                 self._writer.close()
@@ -318,15 +369,7 @@ class Recorder:
         self._stop.set()
         if self._stopped_s is None:
             self._stopped_s = time.monotonic()
-        self._stop_readers.set()
-        for t in self._threads:
-            t.join()
-        for stream in self.streams.values():
-            stream.driver.close()
-        for _ in self._encoders:
-            self._images.put(_END)
-        for t in self._encoders:
-            t.join()
+        self._stop_devices()
         self._inbox.put(_END)
         if self._writer_thread is not None:
             self._writer_thread.join()
@@ -423,8 +466,13 @@ class Recorder:
 
     def _read_loop(self, stream: _Stream) -> None:
         driver = stream.driver
+        wait_s = driver.batch_wait_s
         failures = 0
+        got = False
         while not self._stop_readers.is_set():
+            stream.floor_ns = self.clock.now_ns()  # whatever comes next is stamped later
+            if got and wait_s > 0:
+                time.sleep(wait_s)  # let the socket gather a batch: one wake-up, not one each
             try:
                 items = driver.read(READ_TIMEOUT_S)
                 failures = 0
@@ -432,24 +480,31 @@ class Recorder:
                 failures += 1
                 if failures == 1:
                     self._event(f"{driver.describe()}: read failed: {exc}")
+                got = False
                 self._stop_readers.wait(0.2)
                 continue
-            if not items:
-                continue
-            samples = [x for x in items if isinstance(x, Sample)]
-            if samples:
-                stream.add_pending(len(samples))
+            got = bool(items)
+            if items:
+                self._hand_over(stream, items)
+
+    def _hand_over(self, stream: _Stream, items: list[Sample | Frame]) -> None:
+        """One read's samples to the writer as one batch, its frames to the encoders."""
+        samples = [x for x in items if isinstance(x, Sample)]
+        if samples:
+            stream.add_pending(len(samples))
+            try:
+                self._inbox.put((stream, samples), timeout=QUEUE_PUT_S)
+            except queue.Full:
+                stream.add_overflow(len(samples))
+        for frame in items:
+            if isinstance(frame, Frame):
+                stream.add_pending(1)
+                self._inflight.add(frame.host_time_ns)  # before the floor moves past it
                 try:
-                    self._inbox.put((stream, samples), timeout=QUEUE_PUT_S)
+                    self._images.put((stream, frame), timeout=QUEUE_PUT_S)
                 except queue.Full:
-                    stream.add_overflow(len(samples))
-            for frame in items:
-                if isinstance(frame, Frame):
-                    stream.add_pending(1)
-                    try:
-                        self._images.put((stream, frame), timeout=QUEUE_PUT_S)
-                    except queue.Full:
-                        stream.add_overflow(1)
+                    self._inflight.remove(frame.host_time_ns)
+                    stream.add_overflow(1)
 
     def _encode_loop(self) -> None:
         _lower_thread_priority(ENCODER_NICENESS)
@@ -461,10 +516,40 @@ class Recorder:
             try:
                 data = encode_image(frame.image, self.encoding, self.png_level, self.jpeg_quality)
             except AcquisitionError as exc:
+                self._inflight.remove(frame.host_time_ns)
                 stream.add_overflow(1)
                 self._event(str(exc))
                 continue
             self._inbox.put((stream, _Encoded(frame, data)))
+
+    def _floor_ns(self) -> int | None:
+        """The reorder watermark: the oldest log time any reader or encoder may still deliver."""
+        floors = [s.floor_ns for s in self.streams.values() if s.floor_ns is not None]
+        oldest = self._inflight.oldest()
+        if oldest is not None:
+            floors.append(oldest)
+        return min(floors) if floors else None
+
+    def _drain_inbox(self) -> bool:
+        """Move everything queued for the writer into the reorder buffer; True at the end."""
+        held = self._reorder
+        ended = False
+        while True:
+            try:
+                item = self._inbox.get_nowait()
+            except queue.Empty:
+                return ended
+            if item is _END:
+                ended = True
+                continue
+            stream, payload = item
+            if isinstance(payload, _Encoded):
+                t = payload.frame.host_time_ns
+                self._inflight.remove(t)  # now held here, under the watermark's care
+                held.push(t, (stream, payload))
+            else:
+                for sample in payload:
+                    held.push(sample.host_time_ns, (stream, sample))
 
     def _write_loop(self) -> None:
         writer = self._writer
@@ -472,36 +557,52 @@ class Recorder:
             return
         next_status = time.monotonic() + 1.0
         next_check = time.monotonic() + 0.25
-        while True:
+        ended = False
+        while not ended:
+            time.sleep(WRITE_PERIOD_S)
+            floor = self._floor_ns()  # before draining: what is queued later lies above it
+            ended = self._drain_inbox()
+            if ended:
+                released = self._reorder.drain()
+            else:
+                released = self._reorder.release(floor, self.clock.now_ns())
+            self._write_released(writer, released)
+            if self._write_error is not None:
+                continue
             try:
-                item = self._inbox.get(timeout=0.05)
-            except queue.Empty:
-                item = None
-            if item is _END:
-                break
-            try:
-                if item is not None:
-                    self._write_item(writer, item)
-                if self._write_error is None:
-                    writer.tick()
-                    if time.monotonic() >= next_check:
-                        next_check += 0.25
-                        self.status()  # notices silences and resumptions promptly
-                    if time.monotonic() >= next_status:
-                        next_status += 1.0
-                        writer.write(topics.DIAGNOSTICS, self._diagnostics(), self.clock.now_ns())
-                        self._count(topics.DIAGNOSTICS)
+                writer.tick()
             except SessionWriteError as exc:
-                if self._write_error is None:
-                    self._write_error = exc
-                    self._event(f"write failed, stopping: {exc}")
-                    self._stop.set()
+                self._fail(exc)
+                continue
+            if time.monotonic() >= next_check:
+                next_check += 0.25
+                self.status()  # notices silences and resumptions promptly
+            if time.monotonic() >= next_status and not ended:
+                next_status += 1.0
+                self._report_late()
+                self._reorder.push(self.clock.now_ns(), (None, self._diagnostics()))
         if self._write_error is None:
+            self._report_late()
             try:
                 writer.write(topics.DIAGNOSTICS, self._diagnostics(), self.clock.now_ns())
                 self._count(topics.DIAGNOSTICS)
             except SessionWriteError as exc:
                 self._write_error = exc
+
+    def _fail(self, exc: SessionWriteError) -> None:
+        if self._write_error is None:
+            self._write_error = exc
+            self._event(f"write failed, stopping: {exc}")
+            self._stop.set()
+
+    def _report_late(self) -> None:
+        late = self._reorder.late
+        if late > self._late_reported:
+            self._event(
+                f"{late - self._late_reported} messages came more than "
+                f"{self._reorder.limit_ns / 1e9:g} s late and were written out of log-time order"
+            )
+            self._late_reported = late
 
     def _diagnostics(self) -> RecorderStatus:
         """The status now, its warnings followed by the events since the last one written."""
@@ -514,19 +615,32 @@ class Recorder:
     def _count(self, topic: str) -> None:
         self._written[topic] = self._written.get(topic, 0) + 1
 
-    def _write_item(self, writer: SessionWriter, item: tuple[_Stream, Any]) -> None:
-        stream, payload = item
-        if isinstance(payload, _Encoded):
-            stream.add_pending(-1)
+    def _write_released(
+        self, writer: SessionWriter, released: list[tuple[int, tuple[_Stream | None, Any]]]
+    ) -> None:
+        """Write what the reorder buffer released, in its (log-time) order; after a write
+        error only the pending counts move."""
+        done: dict[str, int] = {}
+        for log_ns, (stream, payload) in released:
+            if stream is not None:
+                done[stream.role] = done.get(stream.role, 0) + 1
             if self._write_error is not None:
-                return
+                continue
+            try:
+                self._write_one(writer, log_ns, payload)
+            except SessionWriteError as exc:
+                self._fail(exc)
+        for role, n in done.items():
+            self.streams[role].add_pending(-n)
+
+    def _write_one(self, writer: SessionWriter, log_ns: int, payload: Any) -> None:
+        if isinstance(payload, Sample):
+            writer.write(payload.topic, payload.message, log_ns, payload.sequence)
+            self._count(payload.topic)
+        elif isinstance(payload, _Encoded):
             f = payload.frame
             writer.write_image(
-                topics.CAMERA_IMAGE,
-                payload.data,
-                self.encoding,
-                f.host_time_ns,
-                sequence=f.frame_index,
+                topics.CAMERA_IMAGE, payload.data, self.encoding, log_ns, sequence=f.frame_index
             )
             height, width = f.image.shape[:2]
             info = FrameInfo(
@@ -537,17 +651,12 @@ class Recorder:
                 encoding=self.encoding,
                 dropped_before=f.dropped_before,
             )
-            writer.write(topics.CAMERA_FRAME_INFO, info, f.host_time_ns, f.frame_index)
+            writer.write(topics.CAMERA_FRAME_INFO, info, log_ns, f.frame_index)
             self._count(topics.CAMERA_IMAGE)
             self._count(topics.CAMERA_FRAME_INFO)
-            return
-        samples: list[Sample] = payload
-        stream.add_pending(-len(samples))
-        if self._write_error is not None:
-            return
-        for sample in samples:
-            writer.write(sample.topic, sample.message, sample.host_time_ns, sample.sequence)
-            self._count(sample.topic)
+        else:  # the recorder's own status, queued in order like the rest
+            writer.write(topics.DIAGNOSTICS, payload, log_ns)
+            self._count(topics.DIAGNOSTICS)
 
 
 def _lower_thread_priority(increment: int) -> None:

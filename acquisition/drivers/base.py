@@ -97,6 +97,13 @@ class Driver(ABC, Generic[S_co]):
     """Registry key, as written in a rig configuration (``netft``, ``dvrk``, ...)."""
     device: ClassVar[str]
     """The rig role it fills: ``force_sensor``, ``psm`` or ``camera``."""
+    batch_wait_s: ClassVar[float] = 0.0
+    """Seconds the recorder lets input gather between two reads (0: read again at once).
+
+    Non-zero only for devices whose input waits in an OS buffer (a UDP socket): the reader
+    then wakes once per batch, not once per datagram, which is most of a reader's CPU at
+    1-7 kHz. Such a driver stamps each datagram when it drains it, so log times of one batch
+    lie within about this much of their arrival."""
 
     def __init__(self, settings: S_co, clock: HostClock) -> None:
         self.settings: S_co = settings

@@ -87,6 +87,9 @@ MAX_DATAGRAM_BYTES = 65536
 
 #: Kernel receive buffer asked for, so a busy host does not drop a burst (bytes).
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+#: Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): at
+#: 200 Hz × 8 commands, about 8 datagrams a wake-up instead of one.
+BATCH_WAIT_S = 0.005
 
 #: Command name → topic of its channel.
 COMMAND_TOPICS: dict[str, str] = {
@@ -440,6 +443,7 @@ class DvrkDriver(Driver[DvrkSettings]):
 
     name = "dvrk"
     device = "psm"
+    batch_wait_s = BATCH_WAIT_S
 
     def __init__(
         self, settings: DvrkSettings, clock: HostClock, *, open_timeout_s: float = 2.0

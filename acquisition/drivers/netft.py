@@ -61,6 +61,9 @@ CALIBRATION_TIMEOUT_S = 1.0
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 """UDP receive buffer asked of the OS: about 0.5 s of 7 kHz real-time datagrams."""
 MAX_DATAGRAMS_PER_READ = 256
+BATCH_WAIT_S = 0.005
+"""Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): 5 to
+35 records a wake-up at 1-7 kHz instead of one; the 4 MB receive buffer holds far more."""
 MAX_JUMP_COUNTS = MAX_RATE_HZ
 """Largest advance of either counter taken as the same stream: 1 s at the sensor's highest
 internal rate (``ft_sequence`` counts internal samples, which may outpace RDT records)."""
@@ -80,6 +83,7 @@ class NetFTDriver(Driver[NetFTSettings]):
 
     name: ClassVar[str] = "netft"
     device: ClassVar[str] = "force_sensor"
+    batch_wait_s: ClassVar[float] = BATCH_WAIT_S
 
     def __init__(self, settings: NetFTSettings, clock: HostClock) -> None:
         super().__init__(settings, clock)
