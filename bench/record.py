@@ -11,7 +11,13 @@
 
 Floors measured in the same run: the CPU cost of writing one force message straight through the
 session writer (serialise + compress + write, no threads, no sockets), and of rendering plus
-PNG-encoding one frame. Ratios against them say what the live machinery adds.
+PNG-encoding one frame. Ratios against them say what the live machinery adds. The recorder's
+CPU beyond image encoding is its threads' CPU less the encoders' and less the rendering the
+camera fake does inside the camera reader (the render floor × frames recorded); the goal for
+the nominal rig is at most 0.2 core and 40 us per non-image message.
+
+Also the PNG strategy the encoders use (zlib Huffman-only, ``Up`` filter) against the RLE
+strategy on the same simulated frames: CPU per frame and bytes, both lossless.
 Run: ``nice .venv/bin/python bench/record.py [--seconds 60] [--netft-seconds 30]``.
 """
 
@@ -116,10 +122,39 @@ def frame_floor_s(clip: SimulatedClip, encoding: str, n: int = 30) -> tuple[floa
     return (t1 - t0) / n, (t2 - t1) / n
 
 
+def png_strategies(clip: SimulatedClip, n: int = 20) -> None:
+    """CPU per frame and bytes of the PNG strategies on the clip's frames (lossless both)."""
+    import cv2
+    import numpy as np
+
+    from acquisition.encoding import png_params
+
+    images = [clip.render(i) for i in range(n)]
+    rle = list(png_params(1))
+    rle[rle.index(cv2.IMWRITE_PNG_STRATEGY) + 1] = cv2.IMWRITE_PNG_STRATEGY_RLE
+    figures: dict[str, tuple[float, float]] = {}
+    for name, params in (("huffman-only (used)", png_params(1)), ("rle", rle)):
+        t0 = time.thread_time()
+        sizes = [len(cv2.imencode(".png", im, params)[1]) for im in images]
+        dt = (time.thread_time() - t0) / n
+        back = cv2.imdecode(cv2.imencode(".png", images[0], params)[1], cv2.IMREAD_COLOR)
+        assert np.array_equal(back, images[0]), name
+        figures[name] = (dt, sum(sizes) / n)
+    base_t, base_b = figures["huffman-only (used)"]
+    print(f"   PNG strategy on {n} simulated 960x540 frames (level 1, Up filter, lossless):")
+    for name, (dt, size) in figures.items():
+        print(
+            f"     {name:20s} {1e3 * dt:6.2f} ms/frame ({dt / base_t:.2f} x), "
+            f"{size / 1e3:7.1f} KB ({size / base_b:.3f} x)"
+        )
+
+
 def whole_rig(seconds: float, floor_msg_s: float, encoding: str = "png") -> None:
     print(f"simulating a {min(seconds, 120):.0f} s clip at 960x540 ...", flush=True)
     clip = simulate_clip(CLIP, seed=0, clip_seconds=min(max(seconds, 1.0), 120.0))
     render_s, encode_s = frame_floor_s(clip, encoding)
+    if encoding == "png":
+        png_strategies(clip)
     rig = simulated_rig_config()
     camera = rig.camera.model_copy(update={"encoding": encoding})
     rig = rig.model_copy(update={"camera": camera})
@@ -184,6 +219,11 @@ def whole_rig(seconds: float, floor_msg_s: float, encoding: str = "png") -> None
     print(
         f"   writer + non-camera readers per non-image message {1e6 * per_msg:.1f} us = "
         f"{per_msg / floor_msg_s:.2f} x writer-only floor ({1e6 * floor_msg_s:.1f} us)"
+    )
+    beyond = rec_cpu - enc_cpu - min(cam_cpu, frames * render_s)
+    print(
+        f"   recorder CPU beyond image encoding (and the fake's rendering) {beyond:.1f} s = "
+        f"{beyond / wall:.2f} cores (goal <= 0.2)"
     )
 
 

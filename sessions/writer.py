@@ -7,6 +7,12 @@ and closes a zstd chunk whenever the chunk's messages span ``chunk_span_s`` of l
 
 Messages are JSON (schemas generated from ``schemas.messages``) except camera images, which are
 ``foxglove.CompressedImage`` protobuf so that Foxglove shows them.
+
+Compression is chosen per chunk (MCAP records it in each chunk): zstd, unless most of the
+chunk's bytes are camera images, which are PNG or JPEG already (zstd on them buys nothing, a
+ratio of 1.000, for ~0.4 ms a 960×540 frame); such a chunk is stored uncompressed. Each chunk
+carries one CRC (MCAP's ``uncompressed_crc``, which the salvage scan checks); the optional
+data-section CRC, a second pass over the same bytes, stays off.
 """
 
 from __future__ import annotations
@@ -58,10 +64,18 @@ class SessionWriter:
         except FileExistsError as exc:
             raise SessionExistsError(f"{self.partial}: a session file is already there") from exc
         self._chunk_span_ns = int(chunk_span_s * 1e9)
+        self._chunk_size = chunk_size_bytes
         self._fsync = fsync
+        # The size limit is applied here (``_add``), so that the chunk's compression can be
+        # chosen before it is closed; the library's own limit is never reached.
         self._writer = Writer(
-            self._stream, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD
+            self._stream,
+            chunk_size=_NEVER,
+            compression=CompressionType.ZSTD,
+            enable_data_crcs=False,
         )
+        self._chunk_bytes = 0
+        self._chunk_image_bytes = 0
         self._writer.start(profile=PROFILE, library=f"forcekit {software_version()}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -135,9 +149,11 @@ class SessionWriter:
         msg = CompressedImage(frame_id=frame_id, data=data, format=image_format)
         msg.timestamp.FromNanoseconds(log_time_ns)
         cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
-        self._add(cid, msg.SerializeToString(), log_time_ns, sequence)
+        self._add(cid, msg.SerializeToString(), log_time_ns, sequence, image=True)
 
-    def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:
+    def _add(
+        self, channel_id: int, data: bytes, log_time_ns: int, sequence: int, image: bool = False
+    ) -> None:
         if self._closed:
             raise SessionWriteError(f"{self.partial}: the session writer is closed")
         try:
@@ -151,9 +167,15 @@ class SessionWriter:
         except OSError as exc:
             raise SessionWriteError(f"{self.partial}: writing failed: {exc.strerror}") from exc
         self.messages_written += 1
+        self._chunk_bytes += len(data)
+        if image:
+            self._chunk_image_bytes += len(data)
         if self._chunk_first_ns is None:
             self._chunk_first_ns = log_time_ns
-        elif log_time_ns - self._chunk_first_ns >= self._chunk_span_ns:
+        if (
+            log_time_ns - self._chunk_first_ns >= self._chunk_span_ns
+            or self._chunk_bytes > self._chunk_size
+        ):
             self.flush()
 
     def tick(self) -> None:
@@ -163,6 +185,10 @@ class SessionWriter:
 
     def flush(self) -> None:
         """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``)."""
+        images = 2 * self._chunk_image_bytes > self._chunk_bytes
+        _set_chunk_compression(
+            self._writer, CompressionType.NONE if images else CompressionType.ZSTD
+        )
         try:
             self._writer.flush()  # type: ignore[no-untyped-call]
             if self._fsync:
@@ -170,6 +196,7 @@ class SessionWriter:
         except OSError as exc:
             raise SessionWriteError(f"{self.partial}: writing failed: {exc.strerror}") from exc
         self._chunk_first_ns = None
+        self._chunk_bytes = self._chunk_image_bytes = 0
         self._last_flush_wall = time.monotonic()
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
@@ -223,6 +250,10 @@ class SessionWriter:
             return
         self._closed = True
         try:
+            images = 2 * self._chunk_image_bytes > self._chunk_bytes
+            _set_chunk_compression(
+                self._writer, CompressionType.NONE if images else CompressionType.ZSTD
+            )
             self._writer.finish()  # type: ignore[no-untyped-call]
             self._stream.flush()
             if self._fsync:
@@ -231,6 +262,20 @@ class SessionWriter:
             raise SessionWriteError(f"{self.partial}: finishing failed: {exc.strerror}") from exc
         finally:
             self._stream.close()
+
+
+_NEVER = 1 << 62
+"""A chunk size the mcap library never reaches (``SessionWriter`` closes chunks itself)."""
+_COMPRESSION_ATTR = "_Writer__compression"
+"""Where ``mcap.writer.Writer`` (1.x) keeps the compression of the chunk it closes next; the
+library takes one compression per file, so the session writer sets it chunk by chunk."""
+
+
+def _set_chunk_compression(writer: Writer, compression: CompressionType) -> None:
+    """Compress the chunk ``writer`` closes next with ``compression``. On an mcap library that
+    keeps it elsewhere every chunk stays zstd (still a valid file, only slower to write)."""
+    if hasattr(writer, _COMPRESSION_ATTR):
+        setattr(writer, _COMPRESSION_ATTR, compression)
 
 
 def session_metadata(info: SessionInfo) -> dict[str, str]:

@@ -64,6 +64,7 @@ from acquisition import kinematics
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
 from acquisition.drivers.sequence import SequenceTracker
+from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
 from schemas.conditions import Tool
@@ -88,8 +89,9 @@ MAX_DATAGRAM_BYTES = 65536
 #: Kernel receive buffer asked for, so a busy host does not drop a burst (bytes).
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 #: Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): at
-#: 200 Hz × 8 commands, about 8 datagrams a wake-up instead of one.
-BATCH_WAIT_S = 0.005
+#: 200 Hz × 8 commands, about 30 datagrams and 4 Jacobians (computed together) a wake-up
+#: instead of one. Datagrams keep their kernel arrival times (``acquisition.drivers.udp``).
+BATCH_WAIT_S = 0.02
 
 #: Command name → topic of its channel.
 COMMAND_TOPICS: dict[str, str] = {
@@ -452,6 +454,7 @@ class DvrkDriver(Driver[DvrkSettings]):
         self.open_timeout_s = open_timeout_s
         self.parser = StreamerParser(settings.rate_hz)
         self._sock: socket.socket | None = None
+        self._receiver: StampedReceiver | None = None
         self._sequences: dict[str, int] = {}
         self.ignored = 0
         """Datagram items of commands this driver does not use."""
@@ -476,6 +479,7 @@ class DvrkDriver(Driver[DvrkSettings]):
                 f"{self.describe()}: cannot listen: {exc.strerror or exc}"
             ) from exc
         sock.setblocking(False)
+        self._receiver = StampedReceiver(sock, self.clock)
         # Proof of life only: a datagram the streamer sent before open() returned is parsed by
         # a throwaway parser and not delivered, so every sample is stamped after open().
         probe = StreamerParser(self.settings.rate_hz)
@@ -559,53 +563,70 @@ class DvrkDriver(Driver[DvrkSettings]):
 
     def _jacobian_of(self, state: JointState) -> Jacobian | None:
         """The body Jacobian at ``state``'s joint positions, stamped like it."""
-        if self.kinematics is None or len(state.position) != 6:
-            return None
-        q = np.asarray([state.position], dtype=np.float64)
-        jac = kinematics.body_jacobian(self.kinematics, q)[0]
-        return Jacobian(
-            device_time_s=state.device_time_s,
-            rows=6,
-            cols=6,
-            data=[float(v) for v in jac.ravel()],
-            valid=state.valid,
-        )
+        return self._jacobians_of([state])[0]
+
+    def _jacobians_of(self, states: Sequence[JointState]) -> list[Jacobian | None]:
+        """The body Jacobians of a batch of joint states (one vectorised evaluation: numpy's
+        per-call overhead, not the arithmetic, is most of the cost of one)."""
+        out: list[Jacobian | None] = [None] * len(states)
+        if self.kinematics is None:
+            return out
+        six = [i for i, state in enumerate(states) if len(state.position) == 6]
+        if not six:
+            return out
+        q = np.asarray([states[i].position for i in six], dtype=np.float64)
+        jacs = kinematics.body_jacobian(self.kinematics, q).reshape(len(six), 36).tolist()
+        for i, data in zip(six, jacs, strict=True):
+            state = states[i]
+            out[i] = Jacobian(
+                device_time_s=state.device_time_s,
+                rows=6,
+                cols=6,
+                data=data,
+                valid=state.valid,
+            )
+        return out
 
     def _receive(self, timeout_s: float) -> list[Sample | Frame]:
-        sock = self._sock
-        if sock is None:
+        sock, receiver = self._sock, self._receiver
+        if sock is None or receiver is None:
             return []
         ready, _, _ = select.select([sock], [], [], max(timeout_s, 0.0))
         if not ready:
             return []
         out: list[Sample | Frame] = []
+        states: list[tuple[JointState, int]] = []
         received = rejected = dropped = 0
         for _ in range(1024):  # drain what is queued, bounded so a flood cannot starve stop
             try:
-                datagram = sock.recv(MAX_DATAGRAM_BYTES)
+                datagram, host_ns = receiver.recv(MAX_DATAGRAM_BYTES)
             except BlockingIOError:
                 break
             except OSError:
                 rejected += 1
                 break
-            host_ns = self.clock.now_ns()
             result = self.parser.parse(datagram)
             rejected += result.rejected
             dropped += result.dropped
             self.ignored += result.ignored
-            messages = list(result.messages)
             for topic, message in result.messages:
                 if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
-                    jacobian = self._jacobian_of(message)
-                    if jacobian is not None:
-                        messages.append((topics.PSM_JACOBIAN, jacobian))
-            for topic, message in messages:
-                seq = self._sequences.get(topic, 0)
-                self._sequences[topic] = seq + 1
-                out.append(Sample(topic, message, host_ns, seq))
-            received += len(messages)
+                    states.append((message, host_ns))
+                out.append(self._stamped(topic, message, host_ns))
+            received += len(result.messages)
+        if states:  # the Jacobians of the batch, each stamped like its measured_js
+            jacobians = self._jacobians_of([state for state, _ in states])
+            for (_, host_ns), jacobian in zip(states, jacobians, strict=True):
+                if jacobian is not None:
+                    out.append(self._stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
+                    received += 1
         self.counters.add(received=received, rejected=rejected, dropped=dropped)
         return out
+
+    def _stamped(self, topic: str, message: Message, host_ns: int) -> Sample:
+        seq = self._sequences.get(topic, 0)
+        self._sequences[topic] = seq + 1
+        return Sample(topic, message, host_ns, seq)
 
     def _recv(self, timeout_s: float) -> list[Sample | Frame]:
         return self._receive(timeout_s)
@@ -614,3 +635,4 @@ class DvrkDriver(Driver[DvrkSettings]):
         if self._sock is not None:
             self._sock.close()
             self._sock = None
+            self._receiver = None

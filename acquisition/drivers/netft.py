@@ -50,6 +50,7 @@ from acquisition.drivers.rdt import (
     unpack_datagram,
 )
 from acquisition.drivers.sequence import UINT32, SequenceTracker
+from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import AcquisitionError, DeviceConnectionError, DeviceError
 from schemas.messages import WrenchSample
 from schemas.rig import NetFTSettings
@@ -61,9 +62,10 @@ CALIBRATION_TIMEOUT_S = 1.0
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 """UDP receive buffer asked of the OS: about 0.5 s of 7 kHz real-time datagrams."""
 MAX_DATAGRAMS_PER_READ = 256
-BATCH_WAIT_S = 0.005
-"""Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): 5 to
-35 records a wake-up at 1-7 kHz instead of one; the 4 MB receive buffer holds far more."""
+BATCH_WAIT_S = 0.01
+"""Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): 10 to
+70 records a wake-up at 1-7 kHz instead of one; the 4 MB receive buffer holds far more, and
+each datagram keeps its kernel arrival time (``acquisition.drivers.udp``)."""
 MAX_JUMP_COUNTS = MAX_RATE_HZ
 """Largest advance of either counter taken as the same stream: 1 s at the sensor's highest
 internal rate (``ft_sequence`` counts internal samples, which may outpace RDT records)."""
@@ -88,6 +90,7 @@ class NetFTDriver(Driver[NetFTSettings]):
     def __init__(self, settings: NetFTSettings, clock: HostClock) -> None:
         super().__init__(settings, clock)
         self._sock: socket.socket | None = None
+        self._receiver: StampedReceiver | None = None
         self._config: NetFTConfig | None = None
         self._calibration: tuple[str, bytes] | None = None
         self._force_scale = 1.0
@@ -190,6 +193,7 @@ class NetFTDriver(Driver[NetFTSettings]):
             sock.bind((local, s.local_port))
             # Connected: the OS passes only datagrams from the device's address and port.
             sock.connect((remote, s.rdt_port))
+            self._receiver = StampedReceiver(sock, self.clock)
         except OSError as exc:
             raise DeviceConnectionError(
                 f"{self.describe()}: cannot bind UDP {local}:{s.local_port}: {exc}"
@@ -200,6 +204,7 @@ class NetFTDriver(Driver[NetFTSettings]):
 
     def _close(self) -> None:
         sock, self._sock = self._sock, None
+        self._receiver = None
         if sock is None:
             return
         with contextlib.suppress(OSError):  # the device may be gone; closing must succeed
@@ -311,16 +316,17 @@ class NetFTDriver(Driver[NetFTSettings]):
             self._restarts += 1
             self._start_stream()
 
-    def _recv_datagram(self, wait_s: float) -> bytes | None:
-        sock = self._sock
-        if sock is None:
+    def _recv_datagram(self, wait_s: float) -> tuple[bytes, int] | None:
+        """One datagram and its arrival time (UNIX ns), waiting up to ``wait_s``; or None."""
+        sock, receiver = self._sock, self._receiver
+        if sock is None or receiver is None:
             return None
         try:
             if wait_s > 0:
                 sock.settimeout(wait_s)
             else:
                 sock.setblocking(False)
-            return sock.recv(65536)
+            return receiver.recv(65536)
         except (BlockingIOError, TimeoutError, InterruptedError):
             return None
         except OSError:
@@ -334,14 +340,14 @@ class NetFTDriver(Driver[NetFTSettings]):
         while datagrams < MAX_DATAGRAMS_PER_READ:
             now = time.monotonic()
             wait = 0.0 if out else min(end_s - now, self._silence_left_s(now))
-            data = self._recv_datagram(wait)
-            if data is None:
+            got = self._recv_datagram(wait)
+            if got is None:
                 self._watch_silence(time.monotonic())
                 if out or time.monotonic() >= end_s:
                     break
                 continue
             datagrams += 1
-            out.extend(self.parse_datagram(data, self.clock.now_ns()))
+            out.extend(self.parse_datagram(*got))
         return out
 
     def _trackers(self, buffer_size: int) -> tuple[SequenceTracker[_Held], SequenceTracker[_Held]]:
