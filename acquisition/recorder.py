@@ -156,7 +156,9 @@ class _Stream:
     last_dropped: int = 0
     floor_ns: int | None = None
     """Host time (UNIX ns) below which this stream's reader can deliver nothing more: when its
-    current read (or the sleep before it) began. Read by the writer's reorder watermark."""
+    last finished read began (a driver stamps input when it reads it, or with its kernel
+    arrival time, and a read drains what arrived before it began). Read by the writer's
+    reorder watermark."""
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add_pending(self, n: int) -> None:
@@ -272,8 +274,9 @@ class Recorder:
         try:
             self._start_encoders()
             for stream in self.streams.values():
+                before_open_ns = self.clock.now_ns()  # kernel stamps may go back to the open
                 stream.driver.open()
-                self._start_reader(stream)
+                self._start_reader(stream, before_open_ns)
             devices = {role: s.driver.device_info() for role, s in self.streams.items()}
             info = self.info.model_copy(update={"devices": devices})
             self.info = info
@@ -311,8 +314,8 @@ class Recorder:
             t.start()
             self._encoders.append(t)
 
-    def _start_reader(self, stream: _Stream) -> None:
-        stream.floor_ns = self.clock.now_ns()
+    def _start_reader(self, stream: _Stream, floor_ns: int) -> None:
+        stream.floor_ns = floor_ns
         t = threading.Thread(
             target=self._read_loop, args=(stream,), name=f"recorder-reader-{stream.role}"
         )
@@ -469,10 +472,16 @@ class Recorder:
         wait_s = driver.batch_wait_s
         failures = 0
         got = False
+        next_read_s = 0.0
         while not self._stop_readers.is_set():
-            stream.floor_ns = self.clock.now_ns()  # whatever comes next is stamped later
             if got and wait_s > 0:
-                time.sleep(wait_s)  # let the socket gather a batch: one wake-up, not one each
+                # Reads begin every ``wait_s`` at most: the socket gathers a batch meanwhile
+                # (one wake-up, not one a datagram), and a reader behind reads on at once.
+                pause = next_read_s - time.monotonic()
+                if pause > 0:
+                    time.sleep(pause)
+            began_ns = self.clock.now_ns()
+            next_read_s = time.monotonic() + wait_s
             try:
                 items = driver.read(READ_TIMEOUT_S)
                 failures = 0
@@ -486,6 +495,7 @@ class Recorder:
             got = bool(items)
             if items:
                 self._hand_over(stream, items)
+            stream.floor_ns = began_ns  # what is still to come arrived after this read began
 
     def _hand_over(self, stream: _Stream, items: list[Sample | Frame]) -> None:
         """One read's samples to the writer as one batch, its frames to the encoders."""

@@ -1,0 +1,75 @@
+"""Per-chunk compression: chunks that are mostly camera images are stored uncompressed, the
+rest zstd; either way one CRC per chunk, and the file reads in a conformant reader."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from acquisition.encoding import encode_image
+from schemas import topics
+from schemas.messages import WrenchSample
+from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
+from sessions.reader import SessionReader
+from sessions.writer import SessionWriter
+
+T0 = 1_700_000_000_000_000_000
+
+
+def _info() -> SessionInfo:
+    return SessionInfo(
+        clip="C_M1_T1_03",  # type: ignore[arg-type]
+        start_time_ns=T0,
+        rig=RigGeometry(
+            camera_pose=Pose(position_m=[0, -0.1, 0.2], orientation_xyzw=[0, 0, 0, 1]),
+            image_width=320,
+            image_height=180,
+            robot_base_offset_m=[0, 0, 0],
+            stage_drop_m=0,
+            tissue_crop_box=CropBox(x=0, y=0, width=100, height=100),
+        ),
+        software_version="test",
+    )
+
+
+def _wrench(i: int) -> WrenchSample:
+    return WrenchSample(
+        frame_id="sensor",
+        device_time_s=i / 1000,
+        force_n=[0.0, 0.0, i / 1000],
+        torque_nm=[0.0, 0.0, 0.0],
+        rdt_sequence=i + 1,
+        ft_sequence=i,
+        status=0,
+    )
+
+
+def test_image_chunks_are_stored_uncompressed_and_the_rest_zstd(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    frame = rng.integers(0, 256, size=(180, 320, 3), dtype=np.uint8)  # noisy: PNG stays large
+    png = encode_image(frame, "png")
+    with SessionWriter(tmp_path / "s.mcap", _info(), chunk_span_s=0.5) as w:
+        # 0.0-1.0 s: force only; 1.0-2.0 s: force and a 30 Hz camera.
+        for i in range(2000):
+            t = T0 + i * 1_000_000
+            w.write(topics.FORCE, _wrench(i), t, sequence=i)
+            if i >= 1000 and i % 33 == 0:
+                w.write_image(topics.CAMERA_IMAGE, png, "png", t, sequence=i)
+        path = w.finish()
+    with path.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None
+        chunks = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)
+        images = sum(1 for _ in reader.iter_messages(topics=[topics.CAMERA_IMAGE]))
+    kinds = [(c.message_start_time < T0 + 1_000_000_000, c.compression) for c in chunks]
+    assert kinds and all(comp == "zstd" for early, comp in kinds if early)
+    assert any(not early for early, _ in kinds)
+    assert all(comp == "" for early, comp in kinds if not early)
+    assert images == sum(1 for i in range(1000, 2000) if i % 33 == 0)
+    with SessionReader(path) as session:  # the project's own reader (and its CRC checks)
+        raw = list(session.iter_raw([topics.CAMERA_IMAGE]))
+        forces = sum(1 for _ in session.iter_raw([topics.FORCE]))
+    assert len(raw) == images and forces == 2000
