@@ -206,7 +206,7 @@ class Recorder:
         attachments: Mapping[str, bytes] | None = None,
         simulation_truth: SimulationTruth | None = None,
         flush_span_s: float = FLUSH_SPAN_S,
-        reorder_limit_s: float = REORDER_LIMIT_S,
+        reorder_limit_s: float | None = None,
         writer_factory: Callable[[Path, SessionInfo, float], SessionWriter] | None = None,
         stop: threading.Event | None = None,
     ) -> None:
@@ -229,9 +229,8 @@ class Recorder:
         }
         self._inbox: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
         """Reader batches and encoded frames for the writer (shapes: the module docstring)."""
-        self._reorder: ReorderBuffer[tuple[_Stream | None, Any]] = ReorderBuffer(
-            int(reorder_limit_s * 1e9)
-        )
+        limit_s = REORDER_LIMIT_S if reorder_limit_s is None else reorder_limit_s
+        self._reorder: ReorderBuffer[tuple[_Stream | None, Any]] = ReorderBuffer(int(limit_s * 1e9))
         self._inflight = InFlight()
         self._late_reported = 0
         self._images: queue.Queue[Any] = queue.Queue(maxsize=image_queue_size)

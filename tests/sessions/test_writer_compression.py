@@ -10,6 +10,7 @@ from mcap.reader import make_reader
 
 from acquisition.encoding import encode_image
 from schemas import topics
+from schemas.conditions import ClipName
 from schemas.messages import WrenchSample
 from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
 from sessions.reader import SessionReader
@@ -20,7 +21,7 @@ T0 = 1_700_000_000_000_000_000
 
 def _info() -> SessionInfo:
     return SessionInfo(
-        clip="C_M1_T1_03",  # type: ignore[arg-type]
+        clip=ClipName.parse("C_M1_T1_03"),
         start_time_ns=T0,
         rig=RigGeometry(
             camera_pose=Pose(position_m=[0, -0.1, 0.2], orientation_xyzw=[0, 0, 0, 1]),
