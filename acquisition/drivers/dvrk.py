@@ -481,7 +481,7 @@ class DvrkDriver(Driver[DvrkSettings]):
         sock.setblocking(False)
         self._receiver = StampedReceiver(sock, self.clock)
         # Proof of life only: a datagram the streamer sent before open() returned is parsed by
-        # a throwaway parser and not delivered, so every sample is stamped after open().
+        # a throwaway parser and not delivered, so every sample arrived while or after it opened.
         probe = StreamerParser(self.settings.rate_hz)
         deadline = time.monotonic() + self.open_timeout_s
         while True:

@@ -124,22 +124,27 @@ class DriverContract:
     def test_streams_at_the_configured_rate_with_clean_counters(self) -> None:
         items: list[Sample | Frame] = []
         rates: list[dict[str, float]] = []
-        with self.case.device() as settings, self.make(settings) as driver:
+        with self.case.device() as settings:
+            driver = self.make(settings)
+            # Before opening: a driver may stamp input with its kernel arrival time, which can
+            # precede the first read (never the open).
             before_ns = driver.clock.now_ns()
-            warm_up_end = time.monotonic() + 0.1
-            while time.monotonic() < warm_up_end:
-                items.extend(driver.read(self.case.read_timeout_s))
-            # A window of measure_s; on a loaded machine a stall can spoil one, so up to three.
-            for _ in range(3):
-                window = _read_window(driver, self.case.measure_s, self.case.read_timeout_s)
-                items.extend(window)
-                rates.append(_rates(window))
-                if _all_close(rates[-1], self.case.rate_hz):
-                    break
-            after_ns = driver.clock.now_ns()
-            received, rejected, dropped = driver.counters.snapshot()
-            last_ns = driver.counters.last_receive_ns
-            info = driver.device_info()
+            with driver:
+                warm_up_end = time.monotonic() + 0.1
+                while time.monotonic() < warm_up_end:
+                    items.extend(driver.read(self.case.read_timeout_s))
+                # A window of measure_s; on a loaded machine a stall can spoil one, so up to
+                # three.
+                for _ in range(3):
+                    window = _read_window(driver, self.case.measure_s, self.case.read_timeout_s)
+                    items.extend(window)
+                    rates.append(_rates(window))
+                    if _all_close(rates[-1], self.case.rate_hz):
+                        break
+                after_ns = driver.clock.now_ns()
+                received, rejected, dropped = driver.counters.snapshot()
+                last_ns = driver.counters.last_receive_ns
+                info = driver.device_info()
         assert items, "no data from a healthy device"
         assert received == len(items)
         assert (rejected, dropped) == (0, 0)
