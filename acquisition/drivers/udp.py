@@ -2,11 +2,13 @@
 
 A reader that drains its socket in batches (``Driver.batch_wait_s``) would otherwise stamp
 every datagram of a batch with the moment it was drained: up to the batch wait late, and the
-batch's datagrams bunched together. The kernel stamps each datagram as it arrives; the
-receiver turns that stamp into the recording's host clock (``HostClock``, UNIX ns, monotonic)
-through its age: host time = ``clock.now_ns()`` less (wall clock now − kernel stamp), so a
-wall-clock step between two datagrams does not move the stamps. Where the option is missing
-(not Linux) or a stamp is absent or implausible, the datagram is stamped when read, as before.
+batch's datagrams bunched together. The kernel stamps each datagram as it arrives (on the wall
+clock); the receiver turns that into the recording's host clock (``HostClock``, UNIX ns,
+monotonic) with the offset between the two clocks, measured in a tight pair of readings and
+renewed every ``OFFSET_RENEW_S``. A stamp is never later than the moment the datagram is read,
+nor earlier than the previous datagram's (the socket delivers in arrival order), so a
+wall-clock step cannot send the stream's times back. Where the option is missing (not Linux)
+or a stamp is absent or implausible, the datagram is stamped when read, as before.
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ _SO_TIMESTAMPNS: int | None = 35 if sys.platform.startswith("linux") else None
 _TIMESPEC = struct.Struct("@ll")
 """``struct timespec``: seconds and nanoseconds, native longs."""
 MAX_AGE_NS = 10_000_000_000
-"""A kernel stamp older than this (10 s), or in the future, is not trusted."""
+"""A kernel stamp older than this (10 s) is not trusted."""
+OFFSET_RENEW_S = 1.0
+"""How often the wall-clock-to-host-clock offset is measured again (s)."""
 
 
 class StampedReceiver:
@@ -42,6 +46,22 @@ class StampedReceiver:
             except OSError:
                 pass
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
+        self._offset_ns = 0
+        self._offset_due_s = 0.0
+        self._last_ns = 0
+
+    def _wall_to_host_ns(self) -> int:
+        """Wall clock minus host clock (ns), from the tightest of three paired readings."""
+        if time.monotonic() >= self._offset_due_s:
+            spread = -1
+            for _ in range(3):
+                w1 = time.time_ns()
+                h = self.clock.now_ns()
+                w2 = time.time_ns()
+                if spread < 0 or w2 - w1 < spread:
+                    spread, self._offset_ns = w2 - w1, (w1 + w2) // 2 - h
+            self._offset_due_s = time.monotonic() + OFFSET_RENEW_S
+        return self._offset_ns
 
     def recv(self, bufsize: int) -> tuple[bytes, int]:
         """One datagram and its arrival time on the host clock (UNIX ns). Raises what
@@ -50,13 +70,16 @@ class StampedReceiver:
             return self.sock.recv(bufsize), self.clock.now_ns()
         data, ancillary, _flags, _addr = self.sock.recvmsg(bufsize, self._ancillary)
         now_ns = self.clock.now_ns()
+        stamp = now_ns
         for level, kind, payload in ancillary:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
-                if len(payload) < _TIMESPEC.size:
-                    break
-                seconds, nanoseconds = _TIMESPEC.unpack_from(payload)
-                age = time.time_ns() - (seconds * 1_000_000_000 + nanoseconds)
-                if 0 <= age <= MAX_AGE_NS:
-                    return data, now_ns - age
+                if len(payload) >= _TIMESPEC.size:
+                    seconds, nanoseconds = _TIMESPEC.unpack_from(payload)
+                    wall = seconds * 1_000_000_000 + nanoseconds
+                    arrived = wall - self._wall_to_host_ns()
+                    if now_ns - MAX_AGE_NS <= arrived <= now_ns:
+                        stamp = arrived
                 break
-        return data, now_ns
+        stamp = max(stamp, self._last_ns)  # read after the previous datagram: not before it
+        self._last_ns = stamp
+        return data, stamp
