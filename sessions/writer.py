@@ -7,6 +7,12 @@ and closes a zstd chunk whenever the chunk's messages span ``chunk_span_s`` of l
 
 Messages are JSON (schemas generated from ``schemas.messages``) except camera images, which are
 ``foxglove.CompressedImage`` protobuf so that Foxglove shows them.
+
+Compression is chosen per chunk (MCAP records it in each chunk): zstd, unless most of the
+chunk's bytes are camera images, which are PNG or JPEG already (zstd on them buys nothing, a
+ratio of 1.000, for ~0.4 ms a 960×540 frame); such a chunk is stored uncompressed. Each chunk
+carries one CRC (MCAP's ``uncompressed_crc``, which the salvage scan checks); the optional
+data-section CRC, a second pass over the same bytes, stays off.
 """
 
 from __future__ import annotations
@@ -52,9 +58,9 @@ class SessionWriter:
         fsync: bool = False,
         compression: str = "zstd",
     ) -> None:
-        """``compression``: ``zstd`` (the default) or ``none``, for every chunk; ``none`` suits
-        writers whose bytes are mostly already-compressed images (JPEG does not shrink, and
-        zstd spends ~2 ns a byte finding that out)."""
+        """``compression``: ``zstd`` (the default) or ``none``, for every chunk that is not
+        mostly images (those are always stored uncompressed); ``none`` suits writers that care
+        for speed over size."""
         if compression not in CHUNK_COMPRESSION:
             raise ValueError(f"chunk compression {compression!r}: expected one of zstd, none")
         self.path = Path(path)
@@ -68,10 +74,19 @@ class SessionWriter:
         except FileExistsError as exc:
             raise SessionExistsError(f"{self.partial}: a session file is already there") from exc
         self._chunk_span_ns = int(chunk_span_s * 1e9)
+        self._chunk_size = chunk_size_bytes
+        self._compression = CHUNK_COMPRESSION[compression]
         self._fsync = fsync
+        # The size limit is applied here (``_add``), so that the chunk's compression can be
+        # chosen before it is closed; the library's own limit is never reached.
         self._writer = Writer(
-            self._stream, chunk_size=chunk_size_bytes, compression=CHUNK_COMPRESSION[compression]
+            self._stream,
+            chunk_size=_NEVER,
+            compression=CHUNK_COMPRESSION[compression],
+            enable_data_crcs=False,
         )
+        self._chunk_bytes = 0
+        self._chunk_image_bytes = 0
         self._writer.start(profile=PROFILE, library=f"forcekit {software_version()}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -147,9 +162,11 @@ class SessionWriter:
         msg = CompressedImage(frame_id=frame_id, data=data, format=image_format)
         msg.timestamp.FromNanoseconds(log_time_ns)
         cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
-        self._add(cid, msg.SerializeToString(), log_time_ns, sequence)
+        self._add(cid, msg.SerializeToString(), log_time_ns, sequence, image=True)
 
-    def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:
+    def _add(
+        self, channel_id: int, data: bytes, log_time_ns: int, sequence: int, image: bool = False
+    ) -> None:
         if self._closed:
             raise SessionWriteError(f"{self.partial}: the session writer is closed")
         try:
@@ -163,9 +180,15 @@ class SessionWriter:
         except OSError as exc:
             raise self._failed("writing", exc) from exc
         self.messages_written += 1
+        self._chunk_bytes += len(data)
+        if image:
+            self._chunk_image_bytes += len(data)
         if self._chunk_first_ns is None:
             self._chunk_first_ns = log_time_ns
-        elif log_time_ns - self._chunk_first_ns >= self._chunk_span_ns:
+        if (
+            log_time_ns - self._chunk_first_ns >= self._chunk_span_ns
+            or self._chunk_bytes > self._chunk_size
+        ):
             self.flush()
 
     def tick(self) -> None:
@@ -173,8 +196,15 @@ class SessionWriter:
         if time.monotonic() - self._last_flush_wall >= self._chunk_span_ns / 1e9:
             self.flush()
 
+    def _chunk_compression(self) -> CompressionType:
+        """The chunk in progress's compression: none when images are most of its bytes
+        (PNG and JPEG do not shrink further), else the writer's own."""
+        images = 2 * self._chunk_image_bytes > self._chunk_bytes
+        return CompressionType.NONE if images else self._compression
+
     def flush(self) -> None:
         """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``)."""
+        _set_chunk_compression(self._writer, self._chunk_compression())
         try:
             self._writer.flush()  # type: ignore[no-untyped-call]
             if self._fsync:
@@ -183,6 +213,7 @@ class SessionWriter:
         except OSError as exc:
             raise self._failed("writing", exc) from exc
         self._chunk_first_ns = None
+        self._chunk_bytes = self._chunk_image_bytes = 0
         self._last_flush_wall = time.monotonic()
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
@@ -247,6 +278,7 @@ class SessionWriter:
         self._closed = True
         failure: OSError | None = None
         try:
+            _set_chunk_compression(self._writer, self._chunk_compression())
             self._writer.finish()  # type: ignore[no-untyped-call]
             self._stream.flush()
             if self._fsync:
@@ -279,6 +311,20 @@ class SessionWriter:
         return SessionWriteError(
             f"{self.partial}: {action} failed: {why} ({free_space(self.partial)})"
         )
+
+
+_NEVER = 1 << 62
+"""A chunk size the mcap library never reaches (``SessionWriter`` closes chunks itself)."""
+_COMPRESSION_ATTR = "_Writer__compression"
+"""Where ``mcap.writer.Writer`` (1.x) keeps the compression of the chunk it closes next; the
+library takes one compression per file, so the session writer sets it chunk by chunk."""
+
+
+def _set_chunk_compression(writer: Writer, compression: CompressionType) -> None:
+    """Compress the chunk ``writer`` closes next with ``compression``. On an mcap library that
+    keeps it elsewhere every chunk stays zstd (still a valid file, only slower to write)."""
+    if hasattr(writer, _COMPRESSION_ATTR):
+        setattr(writer, _COMPRESSION_ATTR, compression)
 
 
 def session_metadata(info: SessionInfo) -> dict[str, str]:
