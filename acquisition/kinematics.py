@@ -1,11 +1,11 @@
 """Forward kinematics, body Jacobian and position inverse kinematics of the PSM with its tool.
 
 One model for the simulated arm (``acquisition.sim``) and the dVRK driver, which computes the
-body Jacobian from ``measured_js`` because the streamer cannot send it (``shared/PROTOCOLS.md``,
+body Jacobian from ``measured_js`` because the streamer cannot send it (``docs/protocols.md``,
 "dVRK PSM"); it depends on nothing of the simulation.
 
 The arm is the dVRK PSM in Craig's *modified* Denavit-Hartenberg convention, with the numbers
-of ``shared/reference/PSM.md`` (from the dVRK's ``psm.json`` and the two tool files). Link ``i``
+of ``docs/psm.md`` (from the dVRK's ``psm.json`` and the two tool files). Link ``i``
 contributes ``Rx(alpha_i) · Tx(a_i) · Rz(theta_i) · Tz(d_i)``; a revolute joint adds its value to
 ``theta``, the prismatic insertion adds its value to ``d``, and each joint's ``offset`` is added
 to the joint value first. The base frame's origin is the remote centre of motion (RCM): joints

@@ -1,4 +1,4 @@
-"""Mapping a device's clock onto the host clock (DESIGN.md, "Resampling and alignment").
+"""Mapping a device's clock onto the host clock (``docs/design.md``, "Alignment").
 
 Each sample gives a pair (device time, host receive time). The host receives a sample at its
 true instant plus a non-negative delivery delay, so every pair lies on or above the line

@@ -1,4 +1,4 @@
-"""Resampling a stream at the camera frames' instants (DESIGN.md, "Resampling and alignment").
+"""Resampling a stream at the camera frames' instants (``docs/design.md``, "Alignment").
 
 ``interp``: streams faster than the frames are low-pass filtered below half the frame rate
 (Butterworth, zero phase with ``sosfiltfilt``, per stretch between gaps), then linearly

@@ -1,6 +1,6 @@
 """Training a force estimator on a dataset's ``train`` split, keeping its best ``val`` epoch.
 
-Set-up (DESIGN.md, "Estimators"): Adam; learning rate 1e-3 for S and V+S, 1e-4 for V and for
+Set-up, as in the study: Adam; learning rate 1e-3 for S and V+S, 1e-4 for V and for
 the RNN (its ResNet is fine-tuned like V's); loss = MSE + ``l1_weight`` (1e-3) · mean absolute
 error, both of the prediction error on the z-scored force. The L1 term is on the error, not on
 the weights: a weight penalty's size grows with the parameter count (1e-3·Σ|w| of ResNet-50

@@ -2,7 +2,7 @@
 from a simulated clip, for tests of importers and of code that reads the study's bags.
 
 It follows the study's layout (``Configuration_Material_Tool_Index.bag``) and the facts an
-importer must get right (docs: PROTOCOLS.md, "ROS recordings"):
+importer must get right (``docs/protocols.md``, "ROS recordings"):
 
 - ``/force_sensor`` (``WrenchStamped``) leaves ``header.stamp`` at 0: the bag's receive time is
   its only clock; it is published at the simulated sensor's rate, sensor frame.

@@ -2,7 +2,7 @@
 
 The streamer sends, per period (200 Hz here), one datagram per configured command:
 ``{"<command>": <payload>}`` followed by a newline; streamers before 2022 packed all commands
-of a period into one object, which parses the same way (``shared/PROTOCOLS.md``, "dVRK PSM").
+of a period into one object, which parses the same way (``docs/protocols.md``, "dVRK PSM").
 The driver binds a UDP socket on the address the streamer sends to and turns each command into
 the schema message of its topic (one MCAP channel per topic):
 

@@ -1,4 +1,4 @@
-"""ATI Net CANbus OEM board over python-can (PROTOCOLS.md), and the codecs of its frames.
+"""ATI Net CANbus OEM board over python-can (``docs/protocols.md``), and the codecs of its frames.
 
 Standard 11-bit IDs ``(base_id << 4) | opcode``, data big-endian. Opening reads the serial
 number, counts per unit, unit codes, firmware and the 6×6 calibration matrix; each ``read``

@@ -1,4 +1,4 @@
-"""ATI Net F/T over RDT/UDP (PROTOCOLS.md), calibration from HTTP ``/netftapi2.xml`` or TCP
+"""ATI Net F/T over RDT/UDP (``docs/protocols.md``), calibration from HTTP ``/netftapi2.xml`` or TCP
 49151 READCALINFO.
 
 Opening reads counts-per-unit, the RDT rate and buffer size from the device, writes

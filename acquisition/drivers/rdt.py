@@ -1,5 +1,5 @@
-"""Codecs of the ATI Net F/T wire formats (PROTOCOLS.md): RDT over UDP, READCALINFO over TCP,
-and the ``/netftapi2.xml`` settings page.
+"""Codecs of the ATI Net F/T wire formats (``docs/protocols.md``): RDT over UDP, READCALINFO
+over TCP, and the ``/netftapi2.xml`` settings page.
 
 One small codec per record: a frozen dataclass with symmetric ``pack``/``unpack`` and its
 layout written once as a ``struct`` format. Every field on the wire is big-endian. Decoding

@@ -1,7 +1,7 @@
 """A fake dVRK PSM: sawSocketStreamer datagrams over UDP, played from a simulated clip.
 
 Per period of the clip's PSM stream (200 Hz) it sends what a real dVRK of the chosen version
-sends (``shared/PROTOCOLS.md``, "dVRK PSM"): one datagram per CRTK read command (or, with
+sends (``docs/protocols.md``, "dVRK PSM"): one datagram per CRTK read command (or, with
 ``packed``, all of a period's commands in one object, as streamers before 2022 did); joint
 states with ``Name``, ``Position``, ``Velocity``, ``Effort``, ``Timestamp``,
 ``AutomaticTimestamp``, ``Valid``; ``measured_cp`` with ``Position: {Rotation (row-major 3×3),
@@ -74,7 +74,7 @@ def streamer_commands(
     """The read commands' payloads a real streamer sends for sample ``i`` of ``psm``, in the
     order of the shipped streamer configuration (``acquisition/rigs/dvrk/``).
 
-    As the real thing (``shared/PROTOCOLS.md``): ``body/measured_cf`` and ``body/jacobian`` are
+    As the real thing (``docs/protocols.md``): ``body/measured_cf`` and ``body/jacobian`` are
     always ``null`` (no JSON serialiser); ``measured_cs`` exists from 2.4 and carries the
     wrench estimate rotated into the base frame with the same message's ``Position`` rotation,
     and the body twist rotated likewise; its validity flags follow ``valid``.

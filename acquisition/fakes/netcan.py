@@ -1,6 +1,6 @@
 """A fake ATI Net CANbus OEM board on any python-can bus (``virtual`` in tests).
 
-It answers the opcodes of PROTOCOLS.md with byte-exact frames. Its strain gauges are the
+It answers the opcodes of ``docs/protocols.md`` with byte-exact frames. Its strain gauges are the
 source's wrench (sensor frame) run backwards through its calibration: gauges =
 matrix⁻¹ · (wrench · counts-per-unit), rounded to int16 (saturating, with status bit 15 set).
 The wrench is sampled at the instant each poll arrives (``t_s`` since start or the shared

@@ -1,6 +1,6 @@
 """ROS messages (as ``rosbags`` deserialises them) → contract-1 messages, as JSON bytes.
 
-The rules (PROTOCOLS.md, "ROS recordings"):
+The rules (``docs/protocols.md``, "ROS recordings"):
 - ``header.stamp`` is the device's clock; a zero stamp means the device gave none, so
   ``device_time_s`` is ``null`` and curation uses the bag's receive time (``log_time``).
 - dVRK 1.7 joint names map onto the contract's by order; the jaw is one joint named ``jaw``.

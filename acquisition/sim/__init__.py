@@ -2,8 +2,8 @@
 
 ``simulate_clip`` produces every stream the real rig's devices would deliver (force sensor
 1 kHz, dVRK PSM 200 Hz, camera 30 Hz) with their own clocks and delays, plus the truth a test
-needs (contact wrench, clock offsets and drifts, physics parameters). See ``SIM.md`` in the
-shared notes for the design; each module documents the numbers it chose.
+needs (contact wrench, clock offsets and drifts, physics parameters). ``docs/simulation.md``
+says what it models; each module documents the numbers it chose.
 """
 
 from __future__ import annotations
