@@ -59,7 +59,7 @@ from schemas.dataset import (
 )
 from schemas.errors import SchemaError
 from schemas.features import FORCE_LABELS, N_STATE, TORQUE_NAMES
-from schemas.files import write_bytes_atomic
+from schemas.files import TEMP_SUFFIX, write_bytes_atomic
 from schemas.manifest import Split, SplitManifest, Trim, load_manifest
 from schemas.session import CropBox, SessionInfo
 from schemas.version import software_version
@@ -368,6 +368,7 @@ def curate_dataset(
     if not jobs:
         raise CurationError(f"{manifest_path}: the manifest lists no clips")
     work_dir.mkdir(parents=True, exist_ok=True)
+    _remove_strays(work_dir)  # an earlier run's worker killed mid-write
     emit(CurationEvent("start", total=len(jobs)))
     try:
         info = _build(manifest, manifest_path, out_dir, params, jobs, workers, executor, emit)
@@ -412,9 +413,18 @@ def _finished_dataset(out_dir: Path, manifest_path: Path, params: CurationParame
     )
 
 
+def _remove_strays(work_dir: Path) -> None:
+    """Remove the temporaries of cache files that were never finished under ``work_dir``."""
+    if work_dir.is_dir():
+        for stray in work_dir.glob(f".*{TEMP_SUFFIX}"):
+            stray.unlink(missing_ok=True)
+
+
 def _note_work_kept(exc: DatasetError, work_dir: Path) -> None:
     """Say in ``exc`` that the clips curated so far wait under ``work_dir`` (or remove
-    ``work_dir`` when it holds none)."""
+    ``work_dir`` when it holds none). A worker killed mid-write (a cancelled cluster task,
+    say) can leave a cache file's temporary behind: those go, whole cache files stay."""
+    _remove_strays(work_dir)
     if work_dir.is_dir() and not any(work_dir.glob("*.parquet")):
         shutil.rmtree(work_dir, ignore_errors=True)
         return

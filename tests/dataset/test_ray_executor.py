@@ -125,7 +125,9 @@ def test_a_task_failing_on_one_clip_names_it_and_leaves_no_shard(
     with RayBackend() as backend, pytest.raises(SourceMismatchError, match="clip C_M1_T1_02: "):
         curate_dataset(manifest, out, PARAMS, executor=backend)
     assert not list(out.rglob("shard-*.parquet"))
-    assert not list(out.rglob("*.tmp"))
+    # No partial shard; a cancelled task still writing its clip's cache when the run ended may
+    # leave that cache's temporary in .work/, which the next run removes before it starts.
+    assert not [p for p in out.rglob("*.tmp") if ".work" not in p.parts]
     assert not (out / "info.json").exists()
 
 

@@ -17,13 +17,20 @@ import site
 import subprocess
 import sys
 import textwrap
+import tomllib
 import zipfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("schemas", "acquisition", "dataset", "estimators", "cli", "forcekit_pytest")
+#: The distribution's packages, as pyproject lists them (so a new package cannot be missed).
+PACKAGES = tuple(
+    pattern.rstrip("*")
+    for pattern in tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"
+    ]["find"]["include"]
+)
 
 LAB_TEST = textwrap.dedent(
     '''

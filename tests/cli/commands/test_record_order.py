@@ -23,6 +23,7 @@ runner = CliRunner()
 def app() -> typer.Typer:
     a = typer.Typer()
     record.register(a)
+    a.command("noop")(lambda: None)  # two commands: typer keeps the subcommand name
     return a
 
 
