@@ -84,9 +84,10 @@ def test_record_simulated_takes_the_fault_options(tmp_path: Path) -> None:
     args += ["--fault-device", "force_sensor"]
     result = runner.invoke(app(), args)
     assert result.exit_code == 0, result.output
-    force = next(line for line in result.output.splitlines() if "force_sensor" in line)
-    rejected = int(re.search(r"rejected (\d+)", force).group(1))  # type: ignore[union-attr]
-    assert rejected > 0
+    # The summary line, not an event that names the device (a resynchronised sequence, say).
+    summary = re.search(r"force_sensor: received \d+, rejected (\d+)", result.output)
+    assert summary is not None, result.output
+    assert int(summary.group(1)) > 0
 
 
 def test_fault_options_without_simulated_are_refused(tmp_path: Path) -> None:
