@@ -45,6 +45,8 @@ class StampedReceiver:
                 self.kernel_stamps = True
             except OSError:
                 pass
+        self.last_from_kernel = False
+        """Whether the last datagram read kept the kernel's stamp (not its read time)."""
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
         self._offset_ns = 0
         self._offset_due_s = 0.0
@@ -71,6 +73,7 @@ class StampedReceiver:
         data, ancillary, _flags, _addr = self.sock.recvmsg(bufsize, self._ancillary)
         now_ns = self.clock.now_ns()
         stamp = now_ns
+        self.last_from_kernel = False
         for level, kind, payload in ancillary:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
                 if len(payload) >= _TIMESPEC.size:
@@ -79,6 +82,7 @@ class StampedReceiver:
                     arrived = wall - self._wall_to_host_ns()
                     if now_ns - MAX_AGE_NS <= arrived <= now_ns:
                         stamp = arrived
+                        self.last_from_kernel = True
                 break
         stamp = max(stamp, self._last_ns)  # read after the previous datagram: not before it
         self._last_ns = stamp
