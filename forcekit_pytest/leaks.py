@@ -20,8 +20,18 @@ def sockets() -> set[tuple[object, ...]]:
 
 
 def threads() -> set[threading.Thread]:
-    """The process's live Python threads."""
-    return {t for t in threading.enumerate() if t.is_alive()}
+    """The process's live threads that Python started.
+
+    A thread a native library started (a Rust or C++ worker pool, such as the Foxglove SDK's
+    runtime) shows up as a ``_DummyThread`` the first time it calls into Python, for instance
+    to log, and stays listed for the process's life: Python can neither join nor stop it, so
+    it is not counted as left behind by the code under test.
+    """
+    return {
+        t
+        for t in threading.enumerate()
+        if t.is_alive() and not isinstance(t, threading._DummyThread)
+    }
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -35,28 +37,43 @@ def sdk_runtime() -> None:
     foxglove.start_server(port=0, context=foxglove.Context()).stop()
 
 
+UNKNOWN_CHANNEL = re.compile(r"Unknown channel ID: (\d+)")
+"""The SDK's status when a subscription names a channel it has not yet recorded as advertised
+to this client: it sends the advertisement first and records it after, so a quick client can
+subscribe in between. A client (the Foxglove app too) subscribes again."""
+
+
 def _collect(bridge: FoxgloveBridge, out: dict[str, Any], done: threading.Event) -> None:
     """Connect, subscribe to the wanted topics as they are advertised, keep a few messages."""
     try:
         bridge.serving.wait(10)
         with FoxgloveClient("127.0.0.1", bridge.bound_port) as client:
-            subscribed: dict[int, str] = {}
+            subscribed: dict[int, int] = {}  # subscription id -> channel id
             got: dict[str, list[bytes]] = {t: [] for t in WANTED}
+            next_id = 1
+
+            def subscribe(cid: int) -> None:
+                nonlocal next_id
+                subscribed[next_id] = cid
+                sub = {"id": next_id, "channelId": cid}
+                client.send_json({"op": "subscribe", "subscriptions": [sub]})
+                next_id += 1
+
             while not all(len(v) >= 3 for v in got.values()):
                 msg = client.recv()
                 if isinstance(msg, str):
+                    refused = UNKNOWN_CHANNEL.search(msg)
+                    if refused is not None and int(refused[1]) in client.channels:
+                        cid = int(refused[1])
+                        subscribed = {s: c for s, c in subscribed.items() if c != cid}
+                        time.sleep(0.05)
+                        subscribe(cid)
                     for cid, ch in client.channels.items():
-                        if ch["topic"] in WANTED and ch["topic"] not in subscribed.values():
-                            sub_id = len(subscribed) + 1
-                            subscribed[sub_id] = ch["topic"]
-                            client.send_json(
-                                {
-                                    "op": "subscribe",
-                                    "subscriptions": [{"id": sub_id, "channelId": cid}],
-                                }
-                            )
+                        if ch["topic"] in WANTED and cid not in subscribed.values():
+                            subscribe(cid)
                 elif isinstance(msg, MessageData) and msg.subscription_id in subscribed:
-                    got[subscribed[msg.subscription_id]].append(msg.payload)
+                    topic = client.channels[subscribed[msg.subscription_id]]["topic"]
+                    got[topic].append(msg.payload)
             out["channels"] = {ch["topic"]: ch for ch in client.channels.values()}
             out["messages"] = got
     except Exception as exc:  # reported by the test

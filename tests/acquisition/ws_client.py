@@ -124,6 +124,9 @@ class FoxgloveClient:
             if op.get("op") == "advertise":
                 for ch in op["channels"]:
                     self.channels[int(ch["id"])] = ch
+            elif op.get("op") == "unadvertise":
+                for cid in op["channelIds"]:
+                    self.channels.pop(int(cid), None)
             return text
         if data[0] != MESSAGE_DATA:
             return MessageData(-1, 0, b"")
