@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from acquisition.clock import HostClock
-from acquisition.drivers.dvrk import StreamerParser
+from acquisition.drivers.dvrk_codec import StreamerParser
 from acquisition.drivers.netcan import (
     CanDecodeError,
     CountsAnswer,

@@ -1,87 +1,43 @@
-"""The dVRK PSM through sawSocketStreamer: CRTK read commands as JSON datagrams over UDP.
+"""The dVRK PSM through sawSocketStreamer: a UDP listener that turns its datagrams into samples.
 
-The streamer sends, per period (200 Hz here), one datagram per configured command:
-``{"<command>": <payload>}`` followed by a newline; streamers before 2022 packed all commands
-of a period into one object, which parses the same way (``docs/protocols.md``, "dVRK PSM").
-The driver binds a UDP socket on the address the streamer sends to and turns each command into
-the schema message of its topic (one MCAP channel per topic):
+The streamer sends CRTK read commands as JSON datagrams over UDP (``docs/protocols.md``, "dVRK
+PSM"). The driver binds a UDP socket on the address the streamer sends to, drains what the
+kernel queued with each datagram's arrival stamp (``acquisition.drivers.udp``), and hands the
+bytes to ``StreamerParser`` (``acquisition.drivers.dvrk_codec``: the wire format, the command
+→ topic table, what is rejected and why). What the driver adds to the parse:
 
-==================  =============================  =====================================
-command             topic                          message
-==================  =============================  =====================================
-measured_js         ``/PSM/measured_js``           ``JointState`` (6 arm joints)
-setpoint_js         ``/PSM/setpoint_js``           ``JointState``
-jaw/measured_js     ``/PSM/jaw/measured_js``       ``JointState`` (``jaw``)
-jaw/setpoint_js     ``/PSM/jaw/setpoint_js``       ``JointState``
-measured_cp         ``/PSM/measured_cp``           ``PoseSample`` (PSM base frame)
-local/measured_cv   ``/PSM/local/measured_cv``     ``TwistSample`` (body frame)
-measured_cs         ``/PSM/body/measured_cf``      ``WrenchSample`` (body frame, dVRK ≥ 2.4)
-(computed)          ``/PSM/body/jacobian``         ``Jacobian`` (6×6, row-major)
-==================  =============================  =====================================
-
-What a real streamer sends, and what the driver makes of it:
-
-- ``body/jacobian`` and ``body/measured_cf`` are always ``null`` (cisst has no JSON serialiser
-  for them): "not provided", counted in ``not_provided`` (not rejected) and reported once
-  (``notices``). A non-null payload of either is not used either: the driver derives both.
-- ``measured_cs`` (dVRK ≥ 2.4) carries the wrench estimate with its ``Force`` in the *base*
-  frame (``R · F_body``, R the rotation of the same message's ``Position``); the driver
-  rotates it back (``Rᵀ · F``) and records the body wrench. ``ForceIsValid`` (or
-  ``PositionIsValid``) false: no wrench for that period (``not_provided``). On dVRK ≤ 2.3 there
-  is no ``measured_cs`` and the topic stays absent; ``device_info`` says so.
-- The body Jacobian is computed from each accepted ``measured_js`` with the tool's kinematic
-  model (``acquisition.kinematics``, ``settings.tool``), stamped like it; ``device_info`` says
-  so.
-
-What it tolerates (all counted as rejected, never raised): bytes that are not JSON, JSON that
-is not one object, payloads of a known command with missing or ill-shaped fields, and per
-command a ``Timestamp`` not later than the last one accepted (a duplicated or out-of-order
-datagram). A ``Timestamp`` that jumps more than ``MAX_JUMP_S`` is held until the next
-datagrams of that command decide (``acquisition.drivers.sequence``): an outlier they refute
-is rejected, a restart they confirm is followed and logged. Unknown commands and unknown keys
-are ignored without counting. ``null`` fields become empty lists (efforts) or ``None``
-(timestamps).
-
-A payload without a device time has nothing to order by, so every one is kept: duplicates are
-decided by device time only, never by equal values.
+- ``open()`` waits for a first parseable datagram (proof that the streamer sends here) and
+  listens a little longer to learn which commands come: whether ``measured_cs`` does (dVRK ≥
+  2.4) decides how ``/PSM/body/measured_cf`` is obtained, which ``device_info`` says. On dVRK
+  ≤ 2.3 there is no ``measured_cs`` and the topic stays absent.
+- The body Jacobian (``/PSM/body/jacobian``, 6×6 row-major) is computed from each accepted
+  ``measured_js`` with the tool's kinematic model (``acquisition.kinematics``,
+  ``settings.tool``), stamped like it, since the streamer sends ``body/jacobian`` as ``null``.
+- A command the streamer sends as ``null`` is reported once (``notices``), not as an error.
+- Samples carry a per-topic sequence number; the counters add what the parser received,
+  rejected and inferred as dropped from timestamp gaps.
 """
 
 from __future__ import annotations
 
-import json
-import logging
-import math
 import select
 import socket
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
 from acquisition import kinematics
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
-from acquisition.drivers.sequence import SequenceTracker
+from acquisition.drivers.dvrk_codec import COMMAND_TOPICS, NOT_SERIALISED, StreamerParser
 from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
 from schemas.conditions import Tool
-from schemas.messages import Jacobian, JointState, Message, PoseSample, TwistSample, WrenchSample
+from schemas.messages import Jacobian, JointState, Message
 from schemas.rig import DvrkSettings
 from schemas.session import DeviceInfo
-
-log = logging.getLogger(__name__)
-
-#: Largest advance of a command's ``Timestamp`` taken as the same stream (s); a longer jump
-#: waits for the next datagrams to confirm it.
-MAX_JUMP_S = 1.0
-#: Datagrams of one command that must agree with a jump before it is followed.
-CONFIRM_DATAGRAMS = 3
-#: A confirmed forward jump up to this long (s) is a silence: its periods count as dropped.
-#: Longer, the streamer's clock is taken to have been reset.
-MAX_SILENCE_S = 3600.0
 
 #: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
 MAX_DATAGRAM_BYTES = 65536
@@ -93,342 +49,11 @@ RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 #: instead of one. Datagrams keep their kernel arrival times (``acquisition.drivers.udp``).
 BATCH_WAIT_S = 0.02
 
-#: Command name → topic of its channel.
-COMMAND_TOPICS: dict[str, str] = {
-    "measured_js": topics.PSM_MEASURED_JS,
-    "setpoint_js": topics.PSM_SETPOINT_JS,
-    "jaw/measured_js": topics.JAW_MEASURED_JS,
-    "jaw/setpoint_js": topics.JAW_SETPOINT_JS,
-    "measured_cp": topics.PSM_MEASURED_CP,
-    "local/measured_cv": topics.PSM_MEASURED_CV,
-    "body/measured_cf": topics.PSM_MEASURED_CF,
-    "measured_cs": topics.PSM_MEASURED_CF,
-    "body/jacobian": topics.PSM_JACOBIAN,
-}
-
-#: Commands the streamer sends but cannot fill (always ``null``); their topics are derived.
-NOT_SERIALISED: tuple[str, ...] = ("body/jacobian", "body/measured_cf")
-
 #: How long ``open()`` keeps listening after the first datagram to learn which commands the
 #: streamer sends (s): several periods, so one lost datagram does not hide a command.
 SURVEY_S = 0.1
 
 
-class PayloadError(ValueError):
-    """A known command's payload has a missing or ill-shaped field (the datagram is rejected)."""
-
-
-# -- field helpers -----------------------------------------------------------------------------
-def _floats(value: Any, what: str, length: int | None = None) -> list[float]:
-    """A JSON list of numbers (``null`` → empty list); ``length`` checked when given."""
-    if value is None:
-        out: list[float] = []
-    elif isinstance(value, list) and all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in value
-    ):
-        try:
-            out = [float(v) for v in value]
-        except OverflowError:
-            raise PayloadError(f"{what}: a number too large for a float") from None
-    else:
-        raise PayloadError(f"{what}: expected a list of numbers, got {type(value).__name__}")
-    if length is not None and len(out) != length:
-        raise PayloadError(f"{what}: expected {length} numbers, got {len(out)}")
-    if not all(math.isfinite(v) for v in out):
-        raise PayloadError(f"{what}: not finite")
-    return out
-
-
-def _timestamp(payload: dict[str, Any]) -> float | None:
-    value = payload.get("Timestamp")
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise PayloadError(f"Timestamp: expected a number, got {type(value).__name__}")
-    try:
-        stamp = float(value)
-    except OverflowError:
-        raise PayloadError("Timestamp: a number too large for a float") from None
-    if not math.isfinite(stamp):
-        raise PayloadError(f"Timestamp: not finite ({stamp})")
-    return stamp
-
-
-def _valid(payload: dict[str, Any]) -> bool:
-    value = payload.get("Valid", True)
-    return value if isinstance(value, bool) else True
-
-
-def _names(value: Any, n: int, default: Sequence[str]) -> list[str]:
-    if isinstance(value, list) and len(value) == n and all(isinstance(v, str) for v in value):
-        return list(value)
-    if len(default) == n:
-        return list(default)
-    return [f"joint_{i}" for i in range(n)]
-
-
-def rotation_to_quaternion(r: Sequence[Sequence[float]]) -> list[float]:
-    """A 3×3 rotation matrix (row-major nested lists) as a unit quaternion ``[x, y, z, w]``.
-
-    Shepperd's method: pick the largest of w, x, y, z to divide by, so it is stable for every
-    rotation, including half-turns. The sign is chosen so that ``w ≥ 0``.
-    """
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r
-    trace = m00 + m11 + m22
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 1e-300))
-        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 1e-300))
-        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 1e-300))
-        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    sign = -1.0 if w < 0.0 else 1.0
-    return [sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm]
-
-
-def quaternion_to_rotation(q: Sequence[float]) -> list[list[float]]:
-    """A quaternion ``[x, y, z, w]`` as a row-major 3×3 rotation matrix (normalised first)."""
-    x, y, z, w = q
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-
-
-def _rotation(value: Any) -> list[list[float]]:
-    if not isinstance(value, list) or len(value) != 3:
-        raise PayloadError("Position.Rotation: expected 3 rows")
-    rows = [_floats(row, "Position.Rotation row", 3) for row in value]
-    det = (
-        rows[0][0] * (rows[1][1] * rows[2][2] - rows[1][2] * rows[2][1])
-        - rows[0][1] * (rows[1][0] * rows[2][2] - rows[1][2] * rows[2][0])
-        + rows[0][2] * (rows[1][0] * rows[2][1] - rows[1][1] * rows[2][0])
-    )
-    if not 0.5 < det < 1.5:
-        raise PayloadError(f"Position.Rotation: not a rotation (determinant {det:.3g})")
-    return rows
-
-
-# -- payload parsers ---------------------------------------------------------------------------
-def _joint_state(payload: Any, default_names: Sequence[str]) -> JointState:
-    if not isinstance(payload, dict):
-        raise PayloadError("expected an object")
-    position = _floats(payload.get("Position"), "Position")
-    if not position:
-        raise PayloadError("Position: empty")
-    n = len(position)
-    velocity = _floats(payload.get("Velocity"), "Velocity")
-    effort = _floats(payload.get("Effort"), "Effort")
-    for what, values in (("Velocity", velocity), ("Effort", effort)):
-        if values and len(values) != n:
-            raise PayloadError(f"{what}: {len(values)} values for {n} joints")
-    return JointState(
-        device_time_s=_timestamp(payload),
-        name=_names(payload.get("Name"), n, default_names),
-        position=position,
-        velocity=velocity,
-        effort=effort,
-        valid=_valid(payload),
-    )
-
-
-def _pose(payload: Any) -> PoseSample:
-    if not isinstance(payload, dict):
-        raise PayloadError("expected an object")
-    position = payload.get("Position")
-    if not isinstance(position, dict):
-        raise PayloadError("Position: expected {Rotation, Translation}")
-    rotation = _rotation(position.get("Rotation"))
-    translation = _floats(position.get("Translation"), "Position.Translation", 3)
-    moving = payload.get("MovingFrame")
-    reference = payload.get("ReferenceFrame")
-    return PoseSample(
-        device_time_s=_timestamp(payload),
-        position_m=translation,
-        orientation_xyzw=rotation_to_quaternion(rotation),
-        reference_frame=reference if isinstance(reference, str) else "",
-        moving_frame=moving if isinstance(moving, str) else "",
-        valid=_valid(payload),
-    )
-
-
-def _twist(payload: Any) -> TwistSample:
-    if not isinstance(payload, dict):
-        raise PayloadError("expected an object")
-    return TwistSample(
-        device_time_s=_timestamp(payload),
-        linear_mps=_floats(payload.get("VelocityLinear"), "VelocityLinear", 3),
-        angular_radps=_floats(payload.get("VelocityAngular"), "VelocityAngular", 3),
-        valid=_valid(payload),
-    )
-
-
-def _is_true(payload: dict[str, Any], key: str) -> bool:
-    value = payload.get(key, True)
-    return value if isinstance(value, bool) else True
-
-
-def _cartesian_state_wrench(payload: Any) -> WrenchSample | None:
-    """``measured_cs``: its ``Force`` [6] (base-oriented force N, torque N·m) rotated into the
-    body frame with the transpose of its own ``Position`` rotation.
-
-    ``None`` (not provided) for a ``null`` payload or ``Force``, or when ``ForceIsValid`` or
-    ``PositionIsValid`` is false.
-    """
-    if payload is None:
-        return None
-    if not isinstance(payload, dict):
-        raise PayloadError("expected an object or null")
-    force = payload.get("Force")
-    if force is None:
-        return None
-    values = _floats(force, "Force", 6)
-    position = payload.get("Position")
-    if not isinstance(position, dict):
-        raise PayloadError("Position: expected {Rotation, Translation}")
-    rotation = _rotation(position.get("Rotation"))
-    if not (_is_true(payload, "ForceIsValid") and _is_true(payload, "PositionIsValid")):
-        return None
-    rt = np.asarray(rotation, dtype=np.float64).T
-    body_force = rt @ np.asarray(values[:3])
-    body_torque = rt @ np.asarray(values[3:])
-    return WrenchSample(
-        frame_id="body",
-        device_time_s=_timestamp(payload),
-        force_n=[float(v) for v in body_force],
-        torque_nm=[float(v) for v in body_torque],
-    )
-
-
-def _not_serialised(payload: Any) -> None:
-    """``body/jacobian`` and ``body/measured_cf``: never filled by the streamer; not used."""
-    return None
-
-
-def parse_payload(command: str, payload: Any) -> Message | None:
-    """The message of one known command's payload; ``None`` if it provides nothing (``null``,
-    a command the streamer never fills, or a wrench flagged invalid). Raises ``PayloadError``
-    for a malformed payload, ``KeyError`` for a command this driver does not use."""
-    parser: Callable[[Any], Message | None]
-    if command in ("measured_js", "setpoint_js"):
-        return _joint_state(payload, topics.PSM_JOINT_NAMES)
-    if command in ("jaw/measured_js", "jaw/setpoint_js"):
-        return _joint_state(payload, topics.JAW_JOINT_NAMES)
-    parser = {
-        "measured_cp": _pose,
-        "local/measured_cv": _twist,
-        "body/measured_cf": _not_serialised,
-        "measured_cs": _cartesian_state_wrench,
-        "body/jacobian": _not_serialised,
-    }[command]
-    return parser(payload)
-
-
-# -- the stateful datagram parser ----------------------------------------------------------------
-@dataclass
-class ParseResult:
-    """What one datagram gave: messages by topic, and how many items were rejected."""
-
-    messages: list[tuple[str, Message]] = field(default_factory=list)
-    rejected: int = 0
-    dropped: int = 0
-    ignored: int = 0
-    not_provided: int = 0
-    failed: int = 0
-    """Datagrams on which the parser itself failed (a bug; also counted in ``rejected``)."""
-
-
-class StreamerParser:
-    """Turns sawSocketStreamer datagrams into messages, per command dropping stale timestamps.
-
-    ``rate_hz`` is the streamer's period, used to infer lost datagrams from timestamp gaps (a
-    gap of more than 1.5 periods counts ``round(gap·rate) − 1`` as dropped).
-    """
-
-    def __init__(self, rate_hz: float = 200.0) -> None:
-        self.rate_hz = rate_hz
-        self.heard: set[str] = set()
-        """Known commands seen so far (parseable or not)."""
-        self.not_provided: dict[str, int] = {}
-        """Per command, payloads that provided nothing (``null``, or an invalid wrench)."""
-        self._trackers: dict[str, SequenceTracker[Message]] = {}
-
-    def tracker(self, command: str) -> SequenceTracker[Message]:
-        """The ``Timestamp`` tracker of one command (created on first use)."""
-        tracker = self._trackers.get(command)
-        if tracker is None:
-            tracker = SequenceTracker(
-                step=1.0 / self.rate_hz,
-                max_jump=MAX_JUMP_S,
-                confirm=CONFIRM_DATAGRAMS,
-                max_gap=MAX_SILENCE_S,
-                name=f"sawSocketStreamer {command} Timestamp",
-            )
-            self._trackers[command] = tracker
-        return tracker
-
-    def parse(self, datagram: bytes) -> ParseResult:
-        """Parse one datagram (never raises: a failure of the parser itself costs this one
-        datagram, counted as rejected and ``failed``, and is logged)."""
-        try:
-            return self._parse(datagram)
-        except Exception:
-            log.exception("sawSocketStreamer: parser failed on a %d-byte datagram", len(datagram))
-            return ParseResult(rejected=1, failed=1)
-
-    def _parse(self, datagram: bytes) -> ParseResult:
-        result = ParseResult()
-        try:
-            decoded = json.loads(datagram)
-        except (ValueError, RecursionError):
-            result.rejected += 1
-            return result
-        if not isinstance(decoded, dict) or not decoded:
-            result.rejected += 1
-            return result
-        for command, payload in decoded.items():
-            if command not in COMMAND_TOPICS:
-                result.ignored += 1
-                continue
-            self.heard.add(command)
-            self._parse_command(command, payload, result)
-        return result
-
-    def _parse_command(self, command: str, payload: Any, result: ParseResult) -> None:
-        try:
-            message = parse_payload(command, payload)
-        except (PayloadError, ValueError, TypeError, OverflowError):
-            result.rejected += 1
-            return
-        if message is None:
-            self.not_provided[command] = self.not_provided.get(command, 0) + 1
-            result.not_provided += 1
-            return
-        device_time = getattr(message, "device_time_s", None)
-        if device_time is None:
-            # No timestamp: nothing to order by, so it is kept.
-            result.messages.append((COMMAND_TOPICS[command], message))
-            return
-        tracker = self.tracker(command)
-        stats = tracker.stats
-        before = stats.stale + stats.outliers
-        released = tracker.push(device_time, message)
-        result.rejected += stats.stale + stats.outliers - before
-        for accepted in released:
-            result.dropped += accepted.missed
-            result.messages.append((COMMAND_TOPICS[command], accepted.item))
-
-
-# -- the driver ----------------------------------------------------------------------------------
 @register_driver
 class DvrkDriver(Driver[DvrkSettings]):
     """The PSM's sawSocketStreamer, listened to on ``bind_host:port`` (UDP).

@@ -27,7 +27,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from acquisition.drivers.dvrk import quaternion_to_rotation
+from acquisition.drivers.dvrk_codec import quaternion_to_rotation
 from acquisition.fakes.base import DeviceFake
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
 from acquisition.sim.clip import PsmStream, SimulatedClip

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Sample
-from acquisition.drivers.dvrk import (
-    DvrkDriver,
+from acquisition.drivers.dvrk import DvrkDriver
+from acquisition.drivers.dvrk_codec import (
     StreamerParser,
     parse_payload,
     quaternion_to_rotation,

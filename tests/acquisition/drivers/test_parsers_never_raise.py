@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Sample
-from acquisition.drivers.dvrk import (
+from acquisition.drivers.dvrk import DvrkDriver
+from acquisition.drivers.dvrk_codec import (
     COMMAND_TOPICS,
-    DvrkDriver,
     PayloadError,
     StreamerParser,
     parse_payload,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 from acquisition.clock import HostClock
-from acquisition.drivers.dvrk import StreamerParser
+from acquisition.drivers.dvrk_codec import StreamerParser
 from acquisition.drivers.netft import NetFTDriver
 from acquisition.drivers.rdt import RdtRecord, pack_datagram
 from acquisition.drivers.sequence import UINT32, SequenceTracker
