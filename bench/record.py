@@ -34,8 +34,9 @@ import psutil
 from acquisition.clock import HostClock
 from acquisition.drivers.netft import NetFTDriver
 from acquisition.encoding import encode_image
-from acquisition.fakes.netft import FakeNetFT, sine_source
+from acquisition.fakes.netft import FakeNetFT
 from acquisition.fakes.rig import SimulatedRig, simulated_rig_config
+from acquisition.fakes.wrench_sources import sine_source
 from acquisition.recorder import record_session
 from acquisition.sim import SimulatedClip, simulate_clip
 from schemas import topics

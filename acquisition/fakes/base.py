@@ -7,18 +7,8 @@ call twice (``close`` is the same). ``with Fake(...) as fake:`` does both.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from types import TracebackType
 from typing import Self
-
-import numpy as np
-import numpy.typing as npt
-
-F64 = npt.NDArray[np.float64]
-
-WrenchSource = Callable[[float], tuple[F64, F64]]
-"""``t_s`` (s since the fake's time origin) → (force N (3,), torque N·m (3,)), sensor frame:
-what a force-sensor fake reports at that instant."""
 
 
 class DeviceFake:

@@ -29,8 +29,9 @@ from acquisition.drivers.netcan import (
     can_id,
 )
 from acquisition.errors import AcquisitionError
-from acquisition.fakes.base import DeviceFake, WrenchSource
+from acquisition.fakes.base import DeviceFake
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
+from acquisition.fakes.wrench_sources import WrenchSource
 from schemas.rig import NetCANSettings
 
 F64 = npt.NDArray[np.float64]

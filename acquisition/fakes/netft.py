@@ -6,31 +6,29 @@ paces by absolute deadlines and sends every record that fell due since the last 
 the long-run rate is exact), with ``rdt_sequence`` restarting at 1 on every start and
 ``ft_sequence`` counting the sensor's samples continuously since the fake started.
 
-The wrench comes from ``source(t_s)``: seconds since ``start()`` (or since the shared
-``time_origin_s``, so several fakes of one simulated session agree) → force N and torque N·m,
-sensor frame. ``wrench_source_from_clip`` plays a simulated clip's force stream.
+The wrench comes from ``source(t_s)`` (``acquisition.fakes.wrench_sources``): seconds since
+``start()`` (or since the shared ``time_origin_s``, so several fakes of one simulated session
+agree) → force N and torque N·m, sensor frame.
+
+This module is the device and its RDT stream; the HTTP and TCP servers that answer its
+configuration requests are in ``acquisition.fakes.netft_endpoints``, which read and write the
+settings through ``config``, ``calinfo`` and ``write_settings`` here.
 """
 
 from __future__ import annotations
 
-import bisect
 import http.server
 import select
 import socket
 import socketserver
 import threading
 import time
-import urllib.parse
 from typing import Self
-
-import numpy as np
-import numpy.typing as npt
 
 from acquisition.drivers.rdt import (
     MAX_BUFFER_SIZE,
     MAX_RATE_HZ,
     STATUS_ERROR_BIT,
-    CalInfoRequest,
     CalInfoResponse,
     NetFTConfig,
     RdtCommand,
@@ -39,12 +37,11 @@ from acquisition.drivers.rdt import (
     RdtRequest,
 )
 from acquisition.errors import AcquisitionError
-from acquisition.fakes.base import DeviceFake, WrenchSource
+from acquisition.fakes.base import DeviceFake
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
-from acquisition.sim.clip import SimulatedClip
+from acquisition.fakes.netft_endpoints import calibration_server, http_server
+from acquisition.fakes.wrench_sources import WrenchSource
 from schemas.rig import NetFTSettings
-
-F64 = npt.NDArray[np.float64]
 
 _INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 _MIN_WAKE_S = 0.001
@@ -53,66 +50,6 @@ _MAX_CATCH_UP_S = 0.5
 """After a stall longer than this, records are skipped (as lost on the wire), not burst."""
 STATUS_MONITOR_BIT = 1 << 0
 """Set with bit 31 while an error window is active (a latched monitor condition)."""
-
-
-def constant_source(
-    force_n: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    torque_nm: tuple[float, float, float] = (0.0, 0.0, 0.0),
-) -> WrenchSource:
-    """A source that always gives the same wrench."""
-    f = np.asarray(force_n, dtype=np.float64)
-    t = np.asarray(torque_nm, dtype=np.float64)
-
-    def source(t_s: float) -> tuple[F64, F64]:
-        return f.copy(), t.copy()
-
-    return source
-
-
-def sine_source(amplitude_n: float = 1.0, frequency_hz: float = 1.0) -> WrenchSource:
-    """A test source: force (a·sin, a·cos, a + a·sin) N, torque 1 % of it in N·m."""
-
-    def source(t_s: float) -> tuple[F64, F64]:
-        w = 2.0 * np.pi * frequency_hz * t_s
-        s, c = float(np.sin(w)), float(np.cos(w))
-        f = np.array([amplitude_n * s, amplitude_n * c, amplitude_n * (1.0 + s)])
-        return f, 0.01 * f
-
-    return source
-
-
-def wrench_source_from_clip(clip: SimulatedClip, loop: bool = True) -> WrenchSource:
-    """Interpolate a simulated clip's force stream (sensor frame) at any instant.
-
-    ``t_s`` is matched to the stream's true time ``clip.force.t_s`` (linear interpolation);
-    with ``loop`` the clip repeats, otherwise the first/last sample holds outside it.
-    """
-    t = np.asarray(clip.force.t_s, dtype=np.float64)
-    w = np.hstack([clip.force.force_n, clip.force.torque_nm]).astype(np.float64)
-    if t.ndim != 1 or len(t) < 2 or w.shape != (len(t), 6):
-        raise AcquisitionError(f"clip {clip.clip}: force stream too short or misshapen")
-    t0, span = float(t[0]), float(t[-1] - t[0])
-    period = span + span / (len(t) - 1)
-    times = t.tolist()  # bisect on a list is several times faster than on an array
-    n = len(times)
-
-    def source(t_s: float) -> tuple[F64, F64]:
-        x = t0 + ((t_s % period) if loop else t_s)
-        i = bisect.bisect_left(times, x)
-        if i <= 0:
-            row = w[0].copy()
-        elif i >= n and not loop:
-            row = w[-1].copy()
-        elif i >= n:
-            # The loop's seam: one sample interval from the last sample back to the first.
-            a = min(1.0, (x - times[-1]) / (period - span))
-            row = w[-1] + (w[0] - w[-1]) * a
-        else:
-            a = (x - times[i - 1]) / (times[i] - times[i - 1])
-            row = w[i - 1] + (w[i] - w[i - 1]) * a
-        return row[:3], row[3:]
-
-    return source
 
 
 class FakeNetFT(DeviceFake):
@@ -201,8 +138,8 @@ class FakeNetFT(DeviceFake):
             self._udp = udp
             udp.bind((self._host, rdt_port))
             udp.setblocking(False)
-            self._http = _HTTPServer((self._host, http_port), _make_http_handler(self))
-            self._tcp = _TCPServer((self._host, tcp_port), _make_tcp_handler(self))
+            self._http = http_server((self._host, http_port), self)
+            self._tcp = calibration_server((self._host, tcp_port), self)
         except OSError as exc:
             self._close_sockets()
             raise AcquisitionError(f"fake Net F/T: cannot bind on {self._host}: {exc}") from exc
@@ -510,63 +447,3 @@ class FakeNetFT(DeviceFake):
             return self.faults.garbage(max_size=300, avoid_multiple_of=RdtRecord.SIZE)
         # A wrong header: an RDT request echoed back (header 0x1234, bad command), 8 bytes.
         return RdtRequest(0xBAD0 | self.faults.randint(0, 15), 0).pack()
-
-
-class _HTTPServer(http.server.HTTPServer):
-    allow_reuse_address = True
-    daemon_threads = True
-
-
-class _TCPServer(socketserver.TCPServer):
-    allow_reuse_address = True
-
-
-def _make_http_handler(fake: FakeNetFT) -> type[http.server.BaseHTTPRequestHandler]:
-    class Handler(http.server.BaseHTTPRequestHandler):
-        server_version = "NetFT"
-
-        def do_GET(self) -> None:
-            url = urllib.parse.urlsplit(self.path)
-            if url.path == "/netftapi2.xml":
-                self._reply(200, fake.config().pack(), "text/xml")
-            elif url.path == "/comm.cgi":
-                problem = fake.write_settings(urllib.parse.parse_qs(url.query))
-                if problem is None:
-                    self._reply(200, b"<html><body>OK</body></html>", "text/html")
-                else:
-                    self._reply(400, problem.encode(), "text/plain")
-            else:
-                self._reply(404, b"not found", "text/plain")
-
-        def _reply(self, code: int, body: bytes, kind: str) -> None:
-            self.send_response(code)
-            self.send_header("Content-Type", kind)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Connection", "close")
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, format: str, *args: object) -> None:
-            pass  # a device does not print its requests
-
-    return Handler
-
-
-def _make_tcp_handler(fake: FakeNetFT) -> type[socketserver.BaseRequestHandler]:
-    class Handler(socketserver.BaseRequestHandler):
-        def handle(self) -> None:
-            conn: socket.socket = self.request
-            conn.settimeout(1.0)
-            data = b""
-            try:
-                while len(data) < CalInfoRequest.SIZE:
-                    chunk = conn.recv(CalInfoRequest.SIZE - len(data))
-                    if not chunk:
-                        return
-                    data += chunk
-                if CalInfoRequest.unpack(data).command == 1:
-                    conn.sendall(fake.calinfo().pack())
-            except (OSError, RdtDecodeError):
-                return
-
-    return Handler

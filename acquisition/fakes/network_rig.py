@@ -122,7 +122,7 @@ class NetworkRig:
         )
         if self.force_sensor == "netcan":
             from acquisition.fakes.netcan import FakeNetCAN
-            from acquisition.fakes.netft import wrench_source_from_clip
+            from acquisition.fakes.wrench_sources import wrench_source_from_clip
 
             stack.enter_context(
                 FakeNetCAN(

@@ -39,7 +39,8 @@ from acquisition.errors import AcquisitionError, DeviceConnectionError
 from acquisition.fakes.camera import SimCameraFeed
 from acquisition.fakes.dvrk import DvrkFake
 from acquisition.fakes.faults import FaultPlan
-from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
+from acquisition.fakes.netft import FakeNetFT
+from acquisition.fakes.wrench_sources import wrench_source_from_clip
 from acquisition.sim.clip import SimulatedClip
 from schemas.conditions import ClipName
 from schemas.messages import WrenchSample

@@ -166,7 +166,8 @@ def _netft_fake(
     rate: int,
     plan: FaultPlan,
 ) -> tuple[DeviceFake, str]:
-    from acquisition.fakes.netft import FakeNetFT, wrench_source_from_clip
+    from acquisition.fakes.netft import FakeNetFT
+    from acquisition.fakes.wrench_sources import wrench_source_from_clip
 
     fs = config.force_sensor if config else None
     rdt, http, tcp = (
@@ -190,7 +191,7 @@ def _netcan_fake(
     sim: SimulatedClip, config: RigConfig | None, interface: str, channel: str, plan: FaultPlan
 ) -> tuple[DeviceFake, str]:
     from acquisition.fakes.netcan import FakeNetCAN
-    from acquisition.fakes.netft import wrench_source_from_clip
+    from acquisition.fakes.wrench_sources import wrench_source_from_clip
 
     fs = config.force_sensor if config else None
     if fs is not None and fs.driver == "netcan":

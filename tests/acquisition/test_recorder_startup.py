@@ -14,8 +14,9 @@ from mcap.reader import make_reader
 
 from acquisition.clock import HostClock
 from acquisition.drivers.netft import NetFTDriver
-from acquisition.fakes.netft import FakeNetFT, sine_source
+from acquisition.fakes.netft import FakeNetFT
 from acquisition.fakes.rig import simulated_rig_config
+from acquisition.fakes.wrench_sources import sine_source
 from acquisition.recorder import record_session
 from schemas import topics
 from schemas.conditions import ClipName

@@ -15,7 +15,7 @@ from acquisition.drivers.base import Sample
 from acquisition.drivers.netcan import STATUS_ERROR_BIT, NetCANDriver
 from acquisition.fakes.faults import FaultPlan, FaultWindow
 from acquisition.fakes.netcan import FakeNetCAN
-from acquisition.fakes.netft import constant_source, sine_source
+from acquisition.fakes.wrench_sources import constant_source, sine_source
 from schemas.messages import WrenchSample
 from schemas.rig import NetCANSettings
 from schemas.topics import FORCE

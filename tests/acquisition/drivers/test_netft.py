@@ -21,7 +21,8 @@ from acquisition.drivers.netft import CALINFO_ATTACHMENT, XML_ATTACHMENT, NetFTD
 from acquisition.drivers.rdt import STATUS_ERROR_BIT, RdtRecord, pack_datagram
 from acquisition.errors import DeviceConnectionError, DeviceError
 from acquisition.fakes.faults import FaultPlan, FaultWindow
-from acquisition.fakes.netft import FakeNetFT, constant_source, sine_source
+from acquisition.fakes.netft import FakeNetFT
+from acquisition.fakes.wrench_sources import constant_source, sine_source
 from schemas.messages import WrenchSample
 from schemas.rig import NetFTSettings
 from schemas.topics import FORCE

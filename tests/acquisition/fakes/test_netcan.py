@@ -13,7 +13,7 @@ import pytest
 from acquisition.drivers.netcan import STATUS_ERROR_BIT, GaugeAnswer, MatrixRowAnswer
 from acquisition.errors import AcquisitionError
 from acquisition.fakes.netcan import FakeNetCAN, default_matrix
-from acquisition.fakes.netft import constant_source
+from acquisition.fakes.wrench_sources import constant_source
 
 
 @pytest.fixture

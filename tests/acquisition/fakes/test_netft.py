@@ -24,12 +24,8 @@ from acquisition.drivers.rdt import (
 )
 from acquisition.errors import AcquisitionError
 from acquisition.fakes.faults import FaultPlan, FaultWindow
-from acquisition.fakes.netft import (
-    FakeNetFT,
-    constant_source,
-    sine_source,
-    wrench_source_from_clip,
-)
+from acquisition.fakes.netft import FakeNetFT
+from acquisition.fakes.wrench_sources import constant_source, sine_source, wrench_source_from_clip
 
 _NO_PROXY = urllib.request.build_opener(urllib.request.ProxyHandler({}))
 
