@@ -9,6 +9,9 @@ The rig configuration says where each fake listens or sends. ``free_ports=True``
 loopback ports instead (tests, benchmarks, several rigs at once); ``rig_config`` is then the
 configuration that points the real drivers at them. The shipped ``acquisition/rigs/
 simulated.toml`` (``simulated_rig_config()``) is an all-loopback rig for ``--simulated``.
+
+Besides the fakes, the rig gives the recorder the clip's true contact wrench as one more
+stream (``truth_stream``; the stream itself is ``acquisition.fakes.contact_truth``).
 """
 
 from __future__ import annotations
@@ -25,28 +28,24 @@ import time
 import tomllib
 from collections.abc import Mapping
 from contextlib import ExitStack
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, ClassVar, Self
-
-import numpy as np
+from typing import Any, Self
 
 from acquisition.clock import HostClock
-from acquisition.drivers.base import AnyDriver, Driver, Frame, Sample
+from acquisition.drivers.base import AnyDriver
 from acquisition.drivers.sim_camera import published_feed
-from acquisition.errors import AcquisitionError, DeviceConnectionError
+from acquisition.errors import AcquisitionError
 from acquisition.fakes.camera import SimCameraFeed
+from acquisition.fakes.contact_truth import ContactTruthStream
 from acquisition.fakes.dvrk import DvrkFake
 from acquisition.fakes.faults import FaultPlan
 from acquisition.fakes.netft import FakeNetFT
 from acquisition.fakes.wrench_sources import wrench_source_from_clip
 from acquisition.sim.clip import SimulatedClip
 from schemas.conditions import ClipName
-from schemas.messages import WrenchSample
 from schemas.rig import RigConfig, parse_rig_config
 from schemas.session import SimulationTruth
-from schemas.topics import SIM_CONTACT
 
 #: The shipped all-loopback rig configuration of ``--simulated``.
 SIMULATED_RIG_RESOURCE = "simulated.toml"
@@ -456,74 +455,3 @@ def _child_main() -> int:
 
 if __name__ == "__main__":
     sys.exit(_child_main())
-
-
-@dataclass(frozen=True)
-class TruthStreamSettings:
-    """Settings of the contact-truth stream: only how long it may stay quiet (s)."""
-
-    silence_timeout_s: float = 0.5
-
-
-class ContactTruthStream(Driver[TruthStreamSettings]):
-    """The simulated clip's true contact wrench (1 kHz, sensor frame) as a recorder stream.
-
-    Not a device (not in the driver registry): a simulated session's ground truth for testing
-    alignment, as contract 1's ``/simulation/contact_wrench``. Each sample is delivered once
-    its true time has come and stamped with it (``log_time`` = the fakes' start + ``t_s``, UNIX
-    ns), ``device_time_s`` = true seconds since the start; the clip loops as the fakes do.
-    """
-
-    name: ClassVar[str] = "simulation-truth"
-    device: ClassVar[str] = "simulation"
-
-    def __init__(
-        self, clip: SimulatedClip, start_monotonic_s: float, start_unix_ns: int, clock: HostClock
-    ) -> None:
-        super().__init__(TruthStreamSettings(), clock)
-        self.clip = clip
-        self._start_s = start_monotonic_s
-        self._start_ns = start_unix_ns
-        t = np.asarray(clip.contact.t_s, dtype=np.float64)
-        self._t = t - t[0]
-        period = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
-        self._loop_s = max(float(clip.truth.clip_seconds), float(self._t[-1]) + period)
-        self._i = 0
-        self._lap = 0
-        self._seq = 0
-
-    def address(self) -> str:
-        return f"sim:{self.clip.clip.name}/contact"
-
-    def _open(self) -> None:
-        if len(self._t) == 0:
-            raise DeviceConnectionError(f"{self.describe()}: the clip has no contact truth")
-        elapsed = max(time.monotonic() - self._start_s, 0.0)
-        self._lap = int(elapsed // self._loop_s)
-        self._i = int(np.searchsorted(self._t, elapsed - self._lap * self._loop_s))
-
-    def _recv(self, timeout_s: float) -> list[Sample | Frame]:
-        time.sleep(max(min(timeout_s, 0.05), 0.0))
-        now_t = time.monotonic() - self._start_s
-        out: list[Sample | Frame] = []
-        force, torque = self.clip.contact.force_n, self.clip.contact.torque_nm
-        while len(out) < 5000:
-            if self._i >= len(self._t):
-                self._i, self._lap = 0, self._lap + 1
-            t_s = float(self._t[self._i]) + self._lap * self._loop_s
-            if t_s > now_t:
-                break
-            msg = WrenchSample(
-                frame_id="sensor",
-                device_time_s=t_s,
-                force_n=[float(v) for v in force[self._i]],
-                torque_nm=[float(v) for v in torque[self._i]],
-            )
-            out.append(Sample(SIM_CONTACT, msg, self._start_ns + round(t_s * 1e9), self._seq))
-            self._seq += 1
-            self._i += 1
-        self.counters.add(received=len(out))
-        return out
-
-    def _close(self) -> None:
-        pass
