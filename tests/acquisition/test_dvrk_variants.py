@@ -100,7 +100,11 @@ def test_records_ten_seconds_with_computed_jacobian_and_body_wrench(
     wrench_times = {m["device_time_s"] for m in wrenches}
     assert len(wrench_times) == len(wrenches) and wrench_times <= set(states)
     # One per period; the session may end between a period's measured_js and its measured_cs.
-    assert set(states) - wrench_times <= {max(states)}  # type: ignore[type-var]
+    missing = sorted(set(states) - wrench_times)  # type: ignore[type-var]
+    last = sorted(states)[-3:]  # type: ignore[type-var]
+    assert set(missing) <= {max(states)}, (  # type: ignore[type-var]
+        f"{len(missing)} periods without a wrench: {missing[:6]}; last periods {last}"
+    )
     worst = 0.0
     for m in wrenches:
         assert m["frame_id"] == "body"
