@@ -273,7 +273,8 @@ def run_recording(
     live display and the summary. ``attach``: consumers beside the file
     (``record_session``'s); ``panel``: more of the live display under the recorder's table."""
     from acquisition.clock import HostClock
-    from acquisition.recorder import ensure_no_session, record_session, session_path
+    from acquisition.recorder import record_session
+    from acquisition.recording.session_setup import ensure_no_session, session_path
     from schemas.conditions import ClipName
 
     consumers = list(attach)

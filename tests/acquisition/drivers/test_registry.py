@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 from acquisition.drivers.base import DRIVERS
-from acquisition.recorder import load_builtin_drivers
+from acquisition.recording.session_setup import load_builtin_drivers
 
 
 def test_every_builtin_driver_is_registered() -> None:
@@ -21,7 +21,7 @@ def test_a_driver_module_that_fails_to_import_raises() -> None:
     # python-can made unimportable: the Net CANbus driver cannot load, so loading must fail.
     code = (
         "import sys; sys.modules['can'] = None\n"
-        "from acquisition.recorder import load_builtin_drivers\n"
+        "from acquisition.recording.session_setup import load_builtin_drivers\n"
         "load_builtin_drivers()\n"
     )
     proc = subprocess.run(
