@@ -18,9 +18,6 @@ from schemas.session import CropBox, Pose, RigGeometry, SimulationTruth
 from sessions.errors import SessionExistsError
 from sessions.files import partial_path
 
-#: The rig roles, in display order.
-ROLES: tuple[str, ...] = ("force_sensor", "psm", "camera")
-
 
 def load_builtin_drivers() -> None:
     """Import the driver package so every driver registers itself (netft, netcan, dvrk, opencv,

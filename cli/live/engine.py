@@ -13,7 +13,6 @@ Latency is measured from the frame's arrival (its receive time) to the estimate.
 
 from __future__ import annotations
 
-import os
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -24,6 +23,7 @@ import numpy.typing as npt
 
 from acquisition.drivers.base import Frame, Sample
 from acquisition.recorder import Recorder
+from acquisition.recording.encoders import lower_thread_priority
 from acquisition.subscription import Item, Subscription
 from cli.live.state import LiveState
 from schemas import topics
@@ -43,17 +43,6 @@ ESTIMATOR_NICENESS = 10
 POLL_S = 0.05
 #: Batches the subscription holds before dropping the oldest (a few seconds of every stream).
 SUBSCRIPTION_BATCHES = 8192
-
-
-def lower_thread_priority(increment: int) -> None:
-    """Raise the calling thread's niceness by ``increment`` (Linux schedules threads one by
-    one; threads it starts inherit it). Best effort elsewhere."""
-    try:
-        tid = threading.get_native_id()
-        current = os.getpriority(os.PRIO_PROCESS, tid)
-        os.setpriority(os.PRIO_PROCESS, tid, min(current + increment, 19))
-    except (OSError, AttributeError):
-        pass
 
 
 @dataclass

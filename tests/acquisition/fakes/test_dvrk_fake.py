@@ -116,12 +116,19 @@ def run_with_faults(
     samples: list[Sample] = []
     # The fake starts sending once the driver listens, so nothing injected is lost unheard.
     fake = DvrkFake(clip, port=port, faults=plan, start_monotonic_s=time.monotonic() + 0.3)
+    last: tuple[int, int, int] | None = None
     with fake, driver:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             samples.extend(s for s in driver.read(0.05) if isinstance(s, Sample))
-        fake.stop()
-        samples.extend(s for s in driver.read(0.05) if isinstance(s, Sample))
+        fake.stop()  # its thread has ended: everything it sent is in the socket's buffer
+        quiet = 0
+        while quiet < 3:  # drain until the socket has stayed empty for three reads
+            got = driver.read(0.05)
+            counts = driver.counters.snapshot()
+            quiet = quiet + 1 if not got and counts == last else 0
+            last = counts
+            samples.extend(s for s in got if isinstance(s, Sample))
     return driver, fake, samples
 
 
