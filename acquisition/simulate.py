@@ -9,7 +9,6 @@ clips over a process pool.
 
 from __future__ import annotations
 
-import json
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import (
@@ -27,6 +26,12 @@ import numpy as np
 from acquisition.encoding import encode_image
 from acquisition.errors import AcquisitionError
 from acquisition.sim.clip import SimulatedClip
+from acquisition.sim.messages import (
+    contact_messages,
+    force_messages,
+    frame_info_message,
+    psm_messages,
+)
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
@@ -76,216 +81,6 @@ class WriteStats:
     render_s: float
     encode_s: float
     total_s: float
-
-
-def _dumps(obj: object) -> bytes:
-    return json.dumps(obj, separators=(",", ":")).encode()
-
-
-def _vec(a: np.ndarray) -> list[list[float]]:
-    rows: list[list[float]] = a.tolist()
-    return rows
-
-
-# The per-message encoders below write the bytes ``_dumps`` would (compact JSON, keys in the
-# same order; Python's json module writes a float as ``float.__repr__`` and an int as
-# ``int.__repr__``) from string templates, about 4x faster than building a dict per message and
-# walking it. A stream with a non-finite value (JSON's NaN/Infinity spelling) or a value of
-# another type falls back to ``_dumps``; tests compare the two byte for byte.
-
-
-def _fast_ok(*arrays: np.ndarray) -> bool:
-    """Whether every array is finite float or int data (the templates' domain)."""
-    for a in arrays:
-        if a.dtype.kind == "f":
-            if not bool(np.isfinite(a).all()):
-                return False
-        elif a.dtype.kind not in "iu":
-            return False
-    return True
-
-
-def _list(values: list[float]) -> str:
-    return "[" + ",".join(map(repr, values)) + "]"
-
-
-def _force_messages(clip: SimulatedClip) -> Iterator[bytes]:
-    f = clip.force
-    cols = (f.device_time_s, f.ft_sequence, f.force_n, f.torque_nm, f.status)
-    if (
-        not _fast_ok(*cols)
-        or f.ft_sequence.dtype.kind not in "iu"
-        or f.status.dtype.kind not in "iu"
-    ):
-        yield from _force_messages_dicts(clip)
-        return
-    for t_dev, seq, force, torque, status, k in zip(
-        f.device_time_s.tolist(),
-        f.ft_sequence.tolist(),
-        _vec(f.force_n),
-        _vec(f.torque_nm),
-        f.status.tolist(),
-        range(1, len(f.t_s) + 1),
-        strict=True,
-    ):
-        yield (
-            f'{{"frame_id":"sensor","device_time_s":{t_dev!r},"force_n":{_list(force)},'
-            f'"torque_nm":{_list(torque)},"rdt_sequence":{k},"ft_sequence":{seq},'
-            f'"status":{status}}}'
-        ).encode()
-
-
-def _force_messages_dicts(clip: SimulatedClip) -> Iterator[bytes]:
-    f = clip.force
-    for t_dev, seq, force, torque, status, k in zip(
-        f.device_time_s.tolist(),
-        f.ft_sequence.tolist(),
-        _vec(f.force_n),
-        _vec(f.torque_nm),
-        f.status.tolist(),
-        range(1, len(f.t_s) + 1),
-        strict=True,
-    ):
-        yield _dumps(
-            {
-                "frame_id": "sensor",
-                "device_time_s": t_dev,
-                "force_n": force,
-                "torque_nm": torque,
-                "rdt_sequence": k,
-                "ft_sequence": seq,
-                "status": status,
-            }
-        )
-
-
-def _contact_messages(clip: SimulatedClip) -> Iterator[bytes]:
-    c = clip.contact
-    fast = _fast_ok(c.force_n, c.torque_nm)
-    for force, torque in zip(_vec(c.force_n), _vec(c.torque_nm), strict=True):
-        if fast:
-            yield (
-                f'{{"frame_id":"sensor","device_time_s":null,"force_n":{_list(force)},'
-                f'"torque_nm":{_list(torque)}}}'
-            ).encode()
-        else:
-            yield _dumps(
-                {"frame_id": "sensor", "device_time_s": None, "force_n": force, "torque_nm": torque}
-            )
-
-
-def _joint_messages(
-    t_dev: np.ndarray, names: Sequence[str], pos: np.ndarray, vel: np.ndarray, eff: np.ndarray
-) -> Iterator[bytes]:
-    if pos.ndim == 1:
-        pos, vel, eff = pos[:, None], vel[:, None], eff[:, None]
-    name_list = list(names)
-    fast = _fast_ok(t_dev, pos, vel, eff)
-    name_json = json.dumps(name_list, separators=(",", ":"))
-    for t, p, v, e in zip(t_dev.tolist(), _vec(pos), _vec(vel), _vec(eff), strict=True):
-        if fast:
-            yield (
-                f'{{"device_time_s":{t!r},"name":{name_json},"position":{_list(p)},'
-                f'"velocity":{_list(v)},"effort":{_list(e)},"valid":true}}'
-            ).encode()
-            continue
-        yield _dumps(
-            {
-                "device_time_s": t,
-                "name": name_list,
-                "position": p,
-                "velocity": v,
-                "effort": e,
-                "valid": True,
-            }
-        )
-
-
-def _psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
-    p = clip.psm
-    t = p.device_time_s
-    arm, jaw = topics.PSM_JOINT_NAMES, topics.JAW_JOINT_NAMES
-
-    def pose() -> Iterator[bytes]:
-        fast = _fast_ok(t, p.tip_position_m, p.tip_orientation_xyzw)
-        for td, pos, quat in zip(
-            t.tolist(), _vec(p.tip_position_m), _vec(p.tip_orientation_xyzw), strict=True
-        ):
-            if fast:
-                yield (
-                    f'{{"device_time_s":{td!r},"position_m":{_list(pos)},'
-                    f'"orientation_xyzw":{_list(quat)},"reference_frame":"PSM2_base",'
-                    f'"moving_frame":"PSM2","valid":true}}'
-                ).encode()
-                continue
-            yield _dumps(
-                {
-                    "device_time_s": td,
-                    "position_m": pos,
-                    "orientation_xyzw": quat,
-                    "reference_frame": "PSM2_base",
-                    "moving_frame": "PSM2",
-                    "valid": True,
-                }
-            )
-
-    def twist() -> Iterator[bytes]:
-        fast = _fast_ok(t, p.twist_linear_mps, p.twist_angular_radps)
-        for td, lin, ang in zip(
-            t.tolist(), _vec(p.twist_linear_mps), _vec(p.twist_angular_radps), strict=True
-        ):
-            if fast:
-                yield (
-                    f'{{"device_time_s":{td!r},"linear_mps":{_list(lin)},'
-                    f'"angular_radps":{_list(ang)},"valid":true}}'
-                ).encode()
-                continue
-            yield _dumps(
-                {"device_time_s": td, "linear_mps": lin, "angular_radps": ang, "valid": True}
-            )
-
-    def wrench() -> Iterator[bytes]:
-        fast = _fast_ok(t, p.wrench_estimate)
-        for td, w in zip(t.tolist(), _vec(p.wrench_estimate), strict=True):
-            if fast:
-                yield (
-                    f'{{"frame_id":"body","device_time_s":{td!r},"force_n":{_list(w[:3])},'
-                    f'"torque_nm":{_list(w[3:])}}}'
-                ).encode()
-                continue
-            yield _dumps(
-                {"frame_id": "body", "device_time_s": td, "force_n": w[:3], "torque_nm": w[3:]}
-            )
-
-    def jacobian() -> Iterator[bytes]:
-        flat = p.jacobian.reshape(len(t), 36)
-        fast = _fast_ok(t, flat)
-        for td, j in zip(t.tolist(), _vec(flat), strict=True):
-            if fast:
-                yield (
-                    f'{{"device_time_s":{td!r},"rows":6,"cols":6,"data":{_list(j)},"valid":true}}'
-                ).encode()
-                continue
-            yield _dumps({"device_time_s": td, "rows": 6, "cols": 6, "data": j, "valid": True})
-
-    return {
-        topics.PSM_MEASURED_JS: _joint_messages(
-            t, arm, p.measured_position, p.measured_velocity, p.measured_effort
-        ),
-        topics.PSM_SETPOINT_JS: _joint_messages(
-            t, arm, p.setpoint_position, p.setpoint_velocity, p.setpoint_effort
-        ),
-        topics.JAW_MEASURED_JS: _joint_messages(
-            t, jaw, p.jaw_measured_position, p.jaw_measured_velocity, p.jaw_measured_effort
-        ),
-        topics.JAW_SETPOINT_JS: _joint_messages(
-            t, jaw, p.jaw_setpoint_position, p.jaw_setpoint_velocity, p.jaw_setpoint_effort
-        ),
-        topics.PSM_MEASURED_CP: pose(),
-        topics.PSM_MEASURED_CV: twist(),
-        topics.PSM_MEASURED_CF: wrench(),
-        topics.PSM_JACOBIAN: jacobian(),
-    }
 
 
 class _FrameMaker:
@@ -371,21 +166,20 @@ def write_simulated_session(
         latency_s=simulated_latencies(clip),
     )
     streams: dict[str, tuple[np.ndarray, Iterator[bytes] | None]] = {
-        topics.FORCE: (clip.force.host_receive_ns, _force_messages(clip)),
+        topics.FORCE: (clip.force.host_receive_ns, force_messages(clip)),
         topics.SIM_CONTACT: (
             clip.truth.start_time_ns + np.round(clip.contact.t_s * 1e9).astype(np.int64),
-            _contact_messages(clip),
+            contact_messages(clip),
         ),
         topics.CAMERA_IMAGE: (clip.camera.host_receive_ns, None),
     }
-    for topic, msgs in _psm_messages(clip).items():
+    for topic, msgs in psm_messages(clip).items():
         streams[topic] = (clip.psm.host_receive_ns, msgs)
     names = list(streams)
     times = np.concatenate([streams[n][0] for n in names])
     which = np.concatenate([np.full(len(streams[n][0]), k) for k, n in enumerate(names)])
     order = np.argsort(times, kind="stable")
     cam = clip.camera
-    height, width = clip.geometry.image_height, clip.geometry.image_width
     render_s = encode_s = 0.0
     frames = 0
     seq = {n: 0 for n in names}
@@ -407,17 +201,8 @@ def write_simulated_session(
                 encode_s += e_s
                 frame_index = int(cam.frame_index[i])
                 writer.write_image(topic, data, encoding, log_ns, sequence=frame_index)
-                frame_info = {
-                    "frame_index": frame_index,
-                    "device_time_s": float(cam.device_time_s[i]),
-                    "width": width,
-                    "height": height,
-                    "encoding": encoding,
-                    "dropped_before": 0,
-                }
-                writer.write_json(
-                    topics.CAMERA_FRAME_INFO, _dumps(frame_info), log_ns, sequence=frame_index
-                )
+                info_json = frame_info_message(clip, i, encoding)
+                writer.write_json(topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index)
                 frames += 1
             else:
                 gen = streams[topic][1]

@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from acquisition.sim.clip import SceneState
 from acquisition.sim.render_view import PinholeView, shade_xyz
-from acquisition.sim.texture import TISSUE_LENGTH_M, TISSUE_WIDTH_M
+from acquisition.sim.rig import TISSUE_LENGTH_M, TISSUE_WIDTH_M
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]

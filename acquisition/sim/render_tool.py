@@ -22,16 +22,19 @@ import numpy as np
 import numpy.typing as npt
 
 from acquisition.sim.clip import SceneState
-from acquisition.sim.render_view import LAMP_POSITION_M, NEAR_M, PinholeView
+from acquisition.sim.render_view import (
+    DRAW_ONE,
+    DRAW_SHIFT,
+    LAMP_POSITION_M,
+    NEAR_M,
+    PinholeView,
+    fixed_point,
+)
 from schemas.conditions import Tool
 
 F64 = npt.NDArray[np.float64]
-I32 = npt.NDArray[np.int32]
 U8 = npt.NDArray[np.uint8]
 
-#: Fixed-point bits of the polygon vertices handed to OpenCV (sub-pixel edges).
-_SHIFT = 4
-_ONE = float(1 << _SHIFT)
 #: How much the shadow darkens the surface under it (the lamp's share of the light there).
 SHADOW_STRENGTH = 0.55
 #: The lamp's apparent size (m): the shadow's penumbra grows by this times height / lamp height.
@@ -195,10 +198,6 @@ def tool_pose(scene: SceneState) -> ToolPose:
     )
 
 
-def _fixed(px: F64) -> I32:
-    return np.round(px * _ONE).astype(np.int32).reshape(-1, 1, 2)
-
-
 def _clip_segment(view: PinholeView, a: F64, b: F64, margin_m: float) -> tuple[F64, F64] | None:
     """The part of segment a→b at least ``NEAR_M + margin_m`` in front of the camera."""
     za, zb = view.to_camera(np.stack([a, b]))[:, 2]
@@ -278,19 +277,19 @@ def _draw_cylinder(
     tm = 0.5 * (edges[:-1] + edges[1:])
     normals = np.sin(tm)[:, None] * side + np.cos(tm)[:, None] * toward
     colours = _lit(colour, normals, mid, eye, specular, 24.0, ambient, axis)
-    fixed = _fixed(px).reshape(strips, 4, 1, 2)  # one rounding for all strips, same values
+    fixed = fixed_point(px).reshape(strips, 4, 1, 2)  # one rounding for all strips, same values
     for k, c in enumerate(colours.tolist()):
-        cv2.fillConvexPoly(img, fixed[k], c, cv2.LINE_8, _SHIFT)
+        cv2.fillConvexPoly(img, fixed[k], c, cv2.LINE_8, DRAW_SHIFT)
     rims = view.project(
         np.stack(
             [a - radius_m * side, b - radius_m * side, a + radius_m * side, b + radius_m * side]
         )
     )
-    p = np.round(rims * _ONE).astype(np.int64)
+    p = np.round(rims * DRAW_ONE).astype(np.int64)
     for i, c in ((0, colours[0]), (2, colours[-1])):
         p0 = (int(p[i, 0]), int(p[i, 1]))
         p1 = (int(p[i + 1, 0]), int(p[i + 1, 1]))
-        cv2.line(img, p0, p1, (c[0], c[1], c[2]), 1, cv2.LINE_AA, _SHIFT)
+        cv2.line(img, p0, p1, (c[0], c[1], c[2]), 1, cv2.LINE_AA, DRAW_SHIFT)
 
 
 def draw_tool(
@@ -331,7 +330,7 @@ def draw_tool(
         -pose.jaw_normals,
     )
     jaw_colours = _lit(_JAW_BGR, facing, pose.pivot, eye, 0.45, 6.0, ambient=0.4).tolist()
-    jaw_fixed = _fixed(jaw_px).reshape(-1, 8, 1, 2)
+    jaw_fixed = fixed_point(jaw_px).reshape(-1, 8, 1, 2)
     jaw_near = (cam_z.min(axis=1) < NEAR_M).tolist()
     n = shape.segments
     for _, i in parts:
@@ -353,7 +352,7 @@ def draw_tool(
             if jaw_near[i] or (buried is not None and buried[i]):
                 continue
             hull = cv2.convexHull(jaw_fixed[i])
-            cv2.fillConvexPoly(img, hull, jaw_colours[i], cv2.LINE_AA, _SHIFT)
+            cv2.fillConvexPoly(img, hull, jaw_colours[i], cv2.LINE_AA, DRAW_SHIFT)
             if under is not None and i % n == n - 1:
                 _cut_window(img, under, view, pose.windows[i // n])
 
@@ -370,7 +369,7 @@ def _cut_window(img: U8, under: tuple[U8, int, int], view: PinholeView, window: 
     if x1 - x0 < 1 or y1 - y0 < 1:
         return
     mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-    cv2.fillConvexPoly(mask, _fixed(px - np.array([x0, y0])), 255, cv2.LINE_AA, _SHIFT)
+    cv2.fillConvexPoly(mask, fixed_point(px - np.array([x0, y0])), 255, cv2.LINE_AA, DRAW_SHIFT)
     alpha = (mask.astype(np.float32) * (0.85 / 255.0))[..., None]
     roi = img[y0:y1, x0:x1].astype(np.float32)
     behind = patch[y0 - uy : y1 - uy, x0 - ux : x1 - ux].astype(np.float32) * 0.7
@@ -460,14 +459,14 @@ def _shadow_mask(view: PinholeView, polys: list[tuple[F64, int]], scale: int) ->
     visible = (np.minimum.reduceat(depth, starts) >= NEAR_M) & (
         np.maximum.reduceat(np.abs(pixels).max(axis=1), starts) < 1e5
     )
-    fixed = _fixed(pixels)
+    fixed = fixed_point(pixels)
     for (_, value), start, end, seen in zip(
         polys, starts.tolist(), bounds[1:].tolist(), visible.tolist(), strict=True
     ):
         if not seen:
             continue
         hull = cv2.convexHull(fixed[start:end])
-        cv2.fillConvexPoly(mask, hull, value, cv2.LINE_AA, _SHIFT)
+        cv2.fillConvexPoly(mask, hull, value, cv2.LINE_AA, DRAW_SHIFT)
         drawn = True
     return mask if drawn else None
 

@@ -26,6 +26,29 @@ AMBIENT = 0.38
 DIFFUSE = 0.70
 #: Closest distance (m) in front of the camera that is drawn; the tool's shaft is clipped there.
 NEAR_M = 0.02
+#: Fixed-point bits of the vertices handed to OpenCV's drawing calls (sub-pixel edges), and the
+#: scale of one pixel in those units.
+DRAW_SHIFT = 4
+DRAW_ONE = float(1 << DRAW_SHIFT)
+
+
+def fixed_point(px: F64) -> npt.NDArray[np.int32]:
+    """Pixel coordinates (..., 2) as OpenCV's fixed-point polygon vertices (n, 1, 2), with
+    ``DRAW_SHIFT`` fractional bits."""
+    return np.round(px * DRAW_ONE).astype(np.int32).reshape(-1, 1, 2)
+
+
+def rectangle_corners(half_x_m: float, half_y_m: float, z_m: float = 0.0) -> F64:
+    """The corners (4, 3) of the rectangle ±``half_x_m`` × ±``half_y_m`` centred on the z axis
+    at height ``z_m`` (stage frame, m), counter-clockwise from (−x, −y)."""
+    return np.array(
+        [
+            [-half_x_m, -half_y_m, z_m],
+            [half_x_m, -half_y_m, z_m],
+            [half_x_m, half_y_m, z_m],
+            [-half_x_m, half_y_m, z_m],
+        ]
+    )
 
 
 def look_at(eye_m: F64, target_m: F64) -> F64:

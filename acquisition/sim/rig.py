@@ -26,8 +26,14 @@ F64 = npt.NDArray[np.float64]
 #: Tissue centre in the PSM base (RCM) frame in configuration C, m.
 TISSUE_CENTRE_BASE_C_M = (0.06, 0.0, -0.125)
 #: Tissue sheet size (m): x along the long side, y along the short side.
-TISSUE_SIZE_M = (0.125, 0.072)
-#: Silicone sheet (3 mm) on sponge (10 mm): total tissue thickness, m.
+TISSUE_LENGTH_M = 0.125
+TISSUE_WIDTH_M = 0.072
+TISSUE_SIZE_M = (TISSUE_LENGTH_M, TISSUE_WIDTH_M)
+#: The tissue's two layers, m: a silicone sheet on a sponge of the same footprint.
+SHEET_THICKNESS_M = 0.003
+SPONGE_THICKNESS_M = 0.010
+#: Total tissue thickness, m: sheet plus sponge, written as the decimal (their floating-point
+#: sum is one ulp above it, and the sensor's depth is defined from this value).
 TISSUE_THICKNESS_M = 0.013
 #: Printed platform between the sensor's tool face (its frame's origin) and the sponge, m.
 PLATFORM_THICKNESS_M = 0.012

@@ -15,13 +15,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from acquisition.sim.rig import TISSUE_LENGTH_M, TISSUE_WIDTH_M
 from schemas.conditions import Material
 
 F32 = npt.NDArray[np.float32]
-
-#: Tissue sheet size (m): x along the long side, y along the short side.
-TISSUE_LENGTH_M = 0.125
-TISSUE_WIDTH_M = 0.072
 
 #: Texels per metre of the master tissue texture (6 per mm); a camera resamples it to its scale.
 MASTER_TEXELS_PER_M = 6000.0

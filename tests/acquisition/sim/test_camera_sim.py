@@ -9,7 +9,8 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from acquisition.sim.camera import SimCamera, camera_view
+from acquisition.sim.camera import SimCamera
+from acquisition.sim.camera_placement import camera_view
 from acquisition.sim.clip import SceneState
 from acquisition.sim.errors import SimulationError
 from schemas.conditions import Configuration, Material, Tool

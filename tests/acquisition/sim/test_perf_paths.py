@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from acquisition import simulate as sim_write
-from acquisition.sim import simulate_clip
+from acquisition.sim import messages, simulate_clip
 from acquisition.sim.clip import SimulatedClip
 from acquisition.sim.tissue import first_order_filter
 from schemas.conditions import ClipName
@@ -29,9 +29,9 @@ def clip() -> SimulatedClip:
 
 
 def _all_messages(clip: SimulatedClip) -> dict[str, list[bytes]]:
-    streams = {"force": list(sim_write._force_messages(clip))}
-    streams["contact"] = list(sim_write._contact_messages(clip))
-    for topic, gen in sim_write._psm_messages(clip).items():
+    streams = {"force": list(messages.force_messages(clip))}
+    streams["contact"] = list(messages.contact_messages(clip))
+    for topic, gen in messages.psm_messages(clip).items():
         streams[topic] = list(gen)
     return streams
 
@@ -40,7 +40,7 @@ def test_message_templates_write_the_bytes_of_json_dumps(
     clip: SimulatedClip, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fast = _all_messages(clip)
-    monkeypatch.setattr(sim_write, "_fast_ok", lambda *a: False)
+    monkeypatch.setattr(messages, "_fast_ok", lambda *a: False)
     plain = _all_messages(clip)
     assert fast.keys() == plain.keys()
     for topic in fast:
@@ -49,9 +49,9 @@ def test_message_templates_write_the_bytes_of_json_dumps(
 
 
 def test_non_finite_values_fall_back_to_json_spelling() -> None:
-    assert not sim_write._fast_ok(np.array([1.0, np.nan]))
-    assert not sim_write._fast_ok(np.array([True]))
-    assert sim_write._fast_ok(np.array([1.0, -0.0]), np.array([3], np.uint32))
+    assert not messages._fast_ok(np.array([1.0, np.nan]))
+    assert not messages._fast_ok(np.array([True]))
+    assert messages._fast_ok(np.array([1.0, -0.0]), np.array([3], np.uint32))
 
 
 def test_frames_made_on_the_second_thread_equal_the_plain_render(
