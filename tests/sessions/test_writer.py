@@ -9,47 +9,16 @@ from mcap.stream_reader import StreamReader
 
 from schemas import topics
 from schemas.messages import WrenchSample
-from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
 from sessions.errors import SessionExistsError, SessionWriteError
 from sessions.files import partial_path
 from sessions.writer import SessionWriter
-
-T0 = 1_700_000_000_000_000_000
-
-
-def _info() -> SessionInfo:
-    return SessionInfo(
-        clip="C_M1_T1_03",  # type: ignore[arg-type]
-        operator="tester",
-        start_time_ns=T0,
-        rig=RigGeometry(
-            camera_pose=Pose(position_m=[0, -0.1, 0.2], orientation_xyzw=[0, 0, 0, 1]),
-            image_width=160,
-            image_height=90,
-            robot_base_offset_m=[0, 0, 0],
-            stage_drop_m=0,
-            tissue_crop_box=CropBox(x=55, y=20, width=50, height=50),
-        ),
-        software_version="test",
-    )
-
-
-def _wrench(i: int) -> WrenchSample:
-    return WrenchSample(
-        frame_id="sensor",
-        device_time_s=i / 1000,
-        force_n=[0.0, 0.0, i / 1000],
-        torque_nm=[0.0, 0.0, 0.0],
-        rdt_sequence=i + 1,
-        ft_sequence=i,
-        status=0,
-    )
+from tests.sessions.writer_inputs import T0, session_info, wrench
 
 
 def _write(path: Path, seconds: float = 3.0) -> Path:
-    with SessionWriter(path, _info()) as w:
+    with SessionWriter(path, session_info()) as w:
         for i in range(int(seconds * 1000)):
-            w.write(topics.FORCE, _wrench(i), T0 + i * 1_000_000, sequence=i)
+            w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000, sequence=i)
         w.write_image(
             topics.CAMERA_IMAGE, b"\x89PNG fake", "png", T0 + int(seconds * 1e9), sequence=0
         )
@@ -93,18 +62,18 @@ def test_a_chunk_closes_every_second_of_log_time(tmp_path: Path) -> None:
 def test_refuses_to_overwrite_a_session_or_its_partial(tmp_path: Path) -> None:
     path = _write(tmp_path / "C_M1_T1_03.mcap")
     with pytest.raises(SessionExistsError, match="not overwriting"):
-        SessionWriter(path, _info())
+        SessionWriter(path, session_info())
     other = tmp_path / "C_M1_T1_04.mcap"
     partial_path(other).write_bytes(b"")
     with pytest.raises(SessionExistsError):
-        SessionWriter(other, _info())
+        SessionWriter(other, session_info())
 
 
 def test_an_exception_leaves_a_readable_partial(tmp_path: Path) -> None:
     path = tmp_path / "C_M1_T1_03.mcap"
-    with pytest.raises(RuntimeError), SessionWriter(path, _info()) as w:
+    with pytest.raises(RuntimeError), SessionWriter(path, session_info()) as w:
         for i in range(1500):
-            w.write(topics.FORCE, _wrench(i), T0 + i * 1_000_000)
+            w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000)
         raise RuntimeError("operator pulled the plug")
     assert not path.exists()
     with partial_path(path).open("rb") as f:
@@ -116,9 +85,9 @@ def test_an_exception_leaves_a_readable_partial(tmp_path: Path) -> None:
 def test_flushed_chunks_survive_truncation(tmp_path: Path) -> None:
     """What a SIGKILL leaves: the file ends mid-way; every flushed chunk is still whole."""
     path = tmp_path / "C_M1_T1_03.mcap"
-    w = SessionWriter(path, _info())
+    w = SessionWriter(path, session_info())
     for i in range(2500):
-        w.write(topics.FORCE, _wrench(i), T0 + i * 1_000_000)
+        w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000)
     # No finish(): read what is on disk as a crash would leave it.
     data = partial_path(path).read_bytes()
     count = 0
@@ -151,12 +120,12 @@ class _FullDisk:
 
 def test_disk_full_is_a_clear_error(tmp_path: Path) -> None:
     path = tmp_path / "C_M1_T1_03.mcap"
-    w = SessionWriter(path, _info())
+    w = SessionWriter(path, session_info())
     full = _FullDisk(w._stream, limit=20_000)
     w._writer._Writer__stream = full  # type: ignore[attr-defined]
     with pytest.raises(SessionWriteError, match="No space left"):
         for i in range(100_000):
-            w.write(topics.FORCE, _wrench(i), T0 + i * 1_000_000)
+            w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000)
     with pytest.raises(SessionWriteError):
         w.close()
     assert partial_path(path).stat().st_size <= 20_000

@@ -10,52 +10,21 @@ from mcap.reader import make_reader
 
 from acquisition.encoding import encode_image
 from schemas import topics
-from schemas.conditions import ClipName
-from schemas.messages import WrenchSample
-from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
 from sessions.reader import SessionReader
 from sessions.writer import SessionWriter
-
-T0 = 1_700_000_000_000_000_000
-
-
-def _info() -> SessionInfo:
-    return SessionInfo(
-        clip=ClipName.parse("C_M1_T1_03"),
-        start_time_ns=T0,
-        rig=RigGeometry(
-            camera_pose=Pose(position_m=[0, -0.1, 0.2], orientation_xyzw=[0, 0, 0, 1]),
-            image_width=320,
-            image_height=180,
-            robot_base_offset_m=[0, 0, 0],
-            stage_drop_m=0,
-            tissue_crop_box=CropBox(x=0, y=0, width=100, height=100),
-        ),
-        software_version="test",
-    )
-
-
-def _wrench(i: int) -> WrenchSample:
-    return WrenchSample(
-        frame_id="sensor",
-        device_time_s=i / 1000,
-        force_n=[0.0, 0.0, i / 1000],
-        torque_nm=[0.0, 0.0, 0.0],
-        rdt_sequence=i + 1,
-        ft_sequence=i,
-        status=0,
-    )
+from tests.sessions.writer_inputs import IMAGE_HEIGHT, IMAGE_WIDTH, T0, session_info, wrench
 
 
 def test_image_chunks_are_stored_uncompressed_and_the_rest_zstd(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
-    frame = rng.integers(0, 256, size=(180, 320, 3), dtype=np.uint8)  # noisy: PNG stays large
+    # Noise, so that the PNG stays large.
+    frame = rng.integers(0, 256, size=(IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
     png = encode_image(frame, "png")
-    with SessionWriter(tmp_path / "s.mcap", _info(), chunk_span_s=0.5) as w:
+    with SessionWriter(tmp_path / "s.mcap", session_info(), chunk_span_s=0.5) as w:
         # 0.0-1.0 s: force only; 1.0-2.0 s: force and a 30 Hz camera.
         for i in range(2000):
             t = T0 + i * 1_000_000
-            w.write(topics.FORCE, _wrench(i), t, sequence=i)
+            w.write(topics.FORCE, wrench(i), t, sequence=i)
             if i >= 1000 and i % 33 == 0:
                 w.write_image(topics.CAMERA_IMAGE, png, "png", t, sequence=i)
         path = w.finish()
