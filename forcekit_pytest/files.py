@@ -18,7 +18,7 @@ from acquisition.sim.clip import SimulatedClip
 from acquisition.sim.simulate import simulate_clip
 from acquisition.simulate import write_simulated_session
 from dataset.curate import curate_dataset
-from forcekit_pytest.params import DAMAGED_SECONDS, DEFAULT_CLIP, SECONDS, SEED, SIZE
+from forcekit_pytest.params import SECONDS, SEED, SIZE
 from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters, DatasetInfo
 from schemas.manifest import ManifestSource, Split, SplitManifest, Trim
@@ -39,8 +39,6 @@ PARAMS = CurationParameters(size=32, max_shard_rows=50)
 DAMAGE_FLIP_BIT = 0x10
 _CHUNK_OPCODE = 0x06
 _MCAP_MAGIC_LEN = 8
-
-__all__ = ["DAMAGED_SECONDS", "DEFAULT_CLIP", "SECONDS", "SEED", "SIZE"]
 
 
 @cache

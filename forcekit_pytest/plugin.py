@@ -23,9 +23,10 @@ that changed, added or removed a file of a fixture fails in its teardown.
 
 from __future__ import annotations
 
+import functools
 import os
 import stat
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -142,14 +143,19 @@ def _clip_of(request: pytest.FixtureRequest) -> str:
     return clip
 
 
+def _lend(files: ForcekitFiles, path: Path, fixture: str) -> Iterator[Path]:
+    """A file fixture's body: hand ``path`` to the test, then fail it if it changed the file."""
+    yield path
+    files.check(path, fixture)
+
+
 @pytest.fixture
 def forcekit_session(
     request: pytest.FixtureRequest, forcekit_files: ForcekitFiles
 ) -> Iterator[Path]:
     """A recorded session file (read-only) of a 2 s simulated clip; see the module docstring."""
     path = forcekit_files.session(_clip_of(request))
-    yield path
-    forcekit_files.check(path, "forcekit_session")
+    yield from _lend(forcekit_files, path, "forcekit_session")
 
 
 @pytest.fixture
@@ -173,16 +179,13 @@ def forcekit_damaged_session(
 ) -> Iterator[Path]:
     """A 4 s session cut in its third chunk, a bit flipped in its second (read-only)."""
     path = forcekit_files.damaged(_clip_of(request))
-    yield path
-    forcekit_files.check(path, "forcekit_damaged_session")
+    yield from _lend(forcekit_files, path, "forcekit_damaged_session")
 
 
 @pytest.fixture
 def forcekit_dataset(forcekit_files: ForcekitFiles) -> Iterator[Path]:
     """A tiny curated dataset with all four splits (read-only; manifest and sessions beside)."""
-    path = forcekit_files.dataset()
-    yield path
-    forcekit_files.check(path, "forcekit_dataset")
+    yield from _lend(forcekit_files, forcekit_files.dataset(), "forcekit_dataset")
 
 
 @pytest.fixture
@@ -191,8 +194,7 @@ def forcekit_rosbag(
 ) -> Iterator[Path]:
     """A study-style ROS 1 bag of a 2 s simulated clip (read-only)."""
     path = forcekit_files.rosbag(_clip_of(request))
-    yield path
-    forcekit_files.check(path, "forcekit_rosbag")
+    yield from _lend(forcekit_files, path, "forcekit_rosbag")
 
 
 RigFactory = Callable[..., "SimulatedRig"]
@@ -209,35 +211,11 @@ def forcekit_rig() -> Iterator[RigFactory]:
     ``rig.rig_config`` records from them. Every rig started is stopped after the test, which
     then fails if the fakes left a thread or a socket behind.
     """
+    from forcekit_pytest.rig import start_rig
+
     before = Snapshot.take()
     with ExitStack() as stack:
-
-        def factory(
-            clip: str = params.DEFAULT_CLIP,
-            *,
-            device: str = "force_sensor",
-            silence: Sequence[tuple[float, float]] = (),
-            errors: Sequence[tuple[float, float]] = (),
-            garbage_hz: float = 0.0,
-            wrong_header_hz: float = 0.0,
-            truncate_p: float = 0.0,
-            duplicate_p: float = 0.0,
-            seconds: float = params.SECONDS,
-            size: tuple[int, int] = params.SIZE,
-        ) -> SimulatedRig:
-            from forcekit_pytest.rig import fault_plan, start_rig
-
-            plan = fault_plan(
-                silence=silence,
-                errors=errors,
-                garbage_hz=garbage_hz,
-                wrong_header_hz=wrong_header_hz,
-                truncate_p=truncate_p,
-                duplicate_p=duplicate_p,
-            )
-            return start_rig(stack, clip, device=device, seconds=seconds, size=size, faults=plan)
-
-        yield factory
+        yield functools.partial(start_rig, stack)
     leaks = before.leaks()
     if leaks:
         pytest.fail(f"forcekit_rig: the fakes were stopped but left {leaks}")

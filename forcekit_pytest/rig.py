@@ -13,7 +13,7 @@ from contextlib import ExitStack
 
 from acquisition.fakes.faults import FaultPlan, FaultWindow
 from acquisition.fakes.rig import SimulatedRig, simulated_rig_config
-from forcekit_pytest import files
+from forcekit_pytest import files, params
 from schemas.conditions import ClipName
 from schemas.rig import RigConfig
 
@@ -21,7 +21,7 @@ from schemas.rig import RigConfig
 DEVICES = ("force_sensor", "psm", "camera")
 
 
-def small_rig_config(size: tuple[int, int] = files.SIZE) -> RigConfig:
+def small_rig_config(size: tuple[int, int] = params.SIZE) -> RigConfig:
     """The shipped simulated rig with the camera at ``size`` (width, height)."""
     rig = simulated_rig_config()
     camera = rig.camera.model_copy(update={"width": size[0], "height": size[1]})
@@ -52,21 +52,34 @@ def fault_plan(
 
 def start_rig(
     stack: ExitStack,
-    clip: str = files.DEFAULT_CLIP,
+    clip: str = params.DEFAULT_CLIP,
     *,
     device: str = "force_sensor",
-    seconds: float = files.SECONDS,
-    size: tuple[int, int] = files.SIZE,
-    faults: FaultPlan | None = None,
+    seconds: float = params.SECONDS,
+    size: tuple[int, int] = params.SIZE,
+    silence: Sequence[tuple[float, float]] = (),
+    errors: Sequence[tuple[float, float]] = (),
+    garbage_hz: float = 0.0,
+    wrong_header_hz: float = 0.0,
+    truncate_p: float = 0.0,
+    duplicate_p: float = 0.0,
 ) -> SimulatedRig:
-    """Start the fakes of ``clip`` on free loopback ports inside ``stack`` (which stops them);
-    ``faults`` go on ``device`` (one of ``DEVICES``)."""
+    """Start the fakes of ``clip`` on free loopback ports inside ``stack`` (which stops them),
+    with the faults of ``fault_plan`` on ``device`` (one of ``DEVICES``)."""
     if device not in DEVICES:
         raise ValueError(f"forcekit_rig: device {device!r} is not one of {', '.join(DEVICES)}")
-    plans = {device: faults} if faults is not None and not faults.empty else {}
+    faults = fault_plan(
+        silence=silence,
+        errors=errors,
+        garbage_hz=garbage_hz,
+        wrong_header_hz=wrong_header_hz,
+        truncate_p=truncate_p,
+        duplicate_p=duplicate_p,
+    )
+    plans = {device: faults} if not faults.empty else {}
     rig = SimulatedRig(
         ClipName.parse(clip),
-        files.SEED,
+        params.SEED,
         small_rig_config(size),
         size,
         clip=files.simulated(clip, seconds, size),

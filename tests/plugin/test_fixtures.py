@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from acquisition.fakes.rig import SimulatedRig
 from acquisition.recorder import RecordingResult, record_session
 from dataset.verify import verify_dataset
-from forcekit_pytest import files
+from forcekit_pytest import files, params
 from forcekit_pytest.rosbag import JOINT_NAMES, TOPICS
 from schemas import topics
 from schemas.dataset import INFO_FILE, load_dataset_info
@@ -40,7 +40,7 @@ def _counts(path: Path) -> dict[str, int]:
 
 
 def test_the_default_session_is_a_whole_read_only_recording(forcekit_session: Path) -> None:
-    assert forcekit_session.name == f"{files.DEFAULT_CLIP}.mcap"
+    assert forcekit_session.name == f"{params.DEFAULT_CLIP}.mcap"
     assert not forcekit_session.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)
     session = _session_meta(forcekit_session)
     assert session["simulated"] is True
@@ -70,7 +70,7 @@ def test_sessions_are_deterministic_and_shared(
 def test_the_damaged_session_is_cut_and_flipped(
     forcekit_damaged_session: Path, tmp_path: Path
 ) -> None:
-    whole_path = files.write_clip(tmp_path, files.DEFAULT_CLIP, files.DAMAGED_SECONDS)
+    whole_path = files.write_clip(tmp_path, params.DEFAULT_CLIP, params.DAMAGED_SECONDS)
     whole, damaged = whole_path.read_bytes(), forcekit_damaged_session.read_bytes()
     spans = files.chunk_spans(whole)
     assert len(spans) == 4
@@ -160,7 +160,7 @@ def test_an_unknown_fault_device_is_refused(forcekit_rig: object) -> None:
 
 
 def test_shared_files_are_deterministic_arrays(forcekit_session: Path) -> None:
-    sim = files.simulated(files.DEFAULT_CLIP)
+    sim = files.simulated(params.DEFAULT_CLIP)
     assert np.all(np.diff(sim.force.t_s) > 0)
     assert forcekit_session.stat().st_size > 0
 
