@@ -23,6 +23,10 @@ class TrainBudget:
     batch_size: int | None
 
 
+#: The study's training: 100 epochs, every model, at ``acq train``'s default batch.
+STUDY_BUDGET = TrainBudget(max_steps=None, epochs=100, batch_size=None)
+
+
 @dataclass(frozen=True)
 class DemoParams:
     """Everything a mode changes. Sizes are ``WIDTHxHEIGHT`` strings as the commands take them."""
@@ -45,8 +49,8 @@ class DemoParams:
     seq_len: int
     """RNN sequence length, steps."""
     s: TrainBudget
-    v: TrainBudget
-    vs: TrainBudget
+    image: TrainBudget
+    """V's and V+S's: one budget, so that Table I compares the two at equal training."""
     rnn: TrainBudget
     s_seeds: int
     """S runs with seeds 0, 1, … (the first is Table I's S): their range is the run-to-run
@@ -60,7 +64,7 @@ class DemoParams:
 
     def budget(self, model: str) -> TrainBudget:
         """The training budget of model ``s``, ``v``, ``vs`` or ``rnn``."""
-        budgets = {"s": self.s, "v": self.v, "vs": self.vs, "rnn": self.rnn}
+        budgets = {"s": self.s, "v": self.image, "vs": self.image, "rnn": self.rnn}
         if model not in budgets:
             raise DemoError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
         return budgets[model]
@@ -105,8 +109,7 @@ MODES: dict[Mode, DemoParams] = {
         backbone_width=16,
         seq_len=2,
         s=TrainBudget(max_steps=30, epochs=1, batch_size=64),
-        v=TrainBudget(max_steps=10, epochs=1, batch_size=16),
-        vs=TrainBudget(max_steps=10, epochs=1, batch_size=16),
+        image=TrainBudget(max_steps=10, epochs=1, batch_size=16),
         rnn=TrainBudget(max_steps=5, epochs=1, batch_size=4),
         s_seeds=2,
         loop_iterations=50,
@@ -127,8 +130,7 @@ MODES: dict[Mode, DemoParams] = {
         backbone_width=32,
         seq_len=3,
         s=TrainBudget(max_steps=600, epochs=80, batch_size=128),
-        v=TrainBudget(max_steps=900, epochs=6, batch_size=32),
-        vs=TrainBudget(max_steps=900, epochs=6, batch_size=32),
+        image=TrainBudget(max_steps=900, epochs=6, batch_size=32),
         rnn=TrainBudget(max_steps=40, epochs=1, batch_size=4),
         s_seeds=3,
         loop_iterations=200,
@@ -148,10 +150,9 @@ MODES: dict[Mode, DemoParams] = {
         backbone="resnet50",
         backbone_width=64,
         seq_len=60,
-        s=TrainBudget(max_steps=None, epochs=100, batch_size=None),
-        v=TrainBudget(max_steps=None, epochs=100, batch_size=None),
-        vs=TrainBudget(max_steps=None, epochs=100, batch_size=None),
-        rnn=TrainBudget(max_steps=None, epochs=100, batch_size=None),
+        s=STUDY_BUDGET,
+        image=STUDY_BUDGET,
+        rnn=STUDY_BUDGET,
         s_seeds=3,
         loop_iterations=1000,
         loader_workers=4,

@@ -77,3 +77,14 @@ def test_train_runs_titles_are_the_score_rows() -> None:
         "S", "V", "V+S", "RNN", "S (no kinematics)", "S (no force)", "S (seed 1)", "S (seed 2)",
     ]  # fmt: skip
     assert [r.seed for r in runs if r.title.startswith("S (seed")] == [1, 2]
+
+
+def test_v_and_v_plus_s_train_alike_but_for_the_model() -> None:
+    """Table I compares V with V+S: both get the same budget, backbone and image size."""
+    for mode in ("quick", "default"):
+        by_name = {s.name: s for s in demo.plan_steps(MODES[mode], "cpu", 2)}
+        v, vs = list(by_name["train-v"].args), list(by_name["train-vs"].args)
+        assert [a for a in v if a not in ("v", "runs/v")] == [
+            a for a in vs if a not in ("vs", "runs/vs")
+        ], mode
+        assert "--max-steps" in v and "--batch-size" in v
