@@ -28,28 +28,6 @@ def small_rig_config(size: tuple[int, int] = params.SIZE) -> RigConfig:
     return rig.model_copy(update={"camera": camera})
 
 
-def fault_plan(
-    *,
-    silence: Sequence[tuple[float, float]] = (),
-    errors: Sequence[tuple[float, float]] = (),
-    garbage_hz: float = 0.0,
-    wrong_header_hz: float = 0.0,
-    truncate_p: float = 0.0,
-    duplicate_p: float = 0.0,
-    seed: int = 0,
-) -> FaultPlan:
-    """A ``FaultPlan`` from ``(start_s, duration_s)`` windows and rates (Hz) or probabilities."""
-    return FaultPlan(
-        silences=tuple(FaultWindow(start_s=s, duration_s=d) for s, d in silence),
-        error_windows=tuple(FaultWindow(start_s=s, duration_s=d) for s, d in errors),
-        garbage_rate_hz=garbage_hz,
-        wrong_header_rate_hz=wrong_header_hz,
-        truncate_probability=truncate_p,
-        duplicate_probability=duplicate_p,
-        seed=seed,
-    )
-
-
 def start_rig(
     stack: ExitStack,
     clip: str = params.DEFAULT_CLIP,
@@ -64,17 +42,21 @@ def start_rig(
     truncate_p: float = 0.0,
     duplicate_p: float = 0.0,
 ) -> SimulatedRig:
-    """Start the fakes of ``clip`` on free loopback ports inside ``stack`` (which stops them),
-    with the faults of ``fault_plan`` on ``device`` (one of ``DEVICES``)."""
+    """Start the fakes of ``clip`` on free loopback ports inside ``stack`` (which stops them).
+
+    Faults go on ``device`` (one of ``DEVICES``): ``silence`` and ``errors`` are
+    ``(start_s, duration_s)`` windows of the fake's clock, ``garbage_hz`` and
+    ``wrong_header_hz`` rates, ``truncate_p`` and ``duplicate_p`` probabilities per datagram.
+    """
     if device not in DEVICES:
         raise ValueError(f"forcekit_rig: device {device!r} is not one of {', '.join(DEVICES)}")
-    faults = fault_plan(
-        silence=silence,
-        errors=errors,
-        garbage_hz=garbage_hz,
-        wrong_header_hz=wrong_header_hz,
-        truncate_p=truncate_p,
-        duplicate_p=duplicate_p,
+    faults = FaultPlan(
+        silences=tuple(FaultWindow(start_s=s, duration_s=d) for s, d in silence),
+        error_windows=tuple(FaultWindow(start_s=s, duration_s=d) for s, d in errors),
+        garbage_rate_hz=garbage_hz,
+        wrong_header_rate_hz=wrong_header_hz,
+        truncate_probability=truncate_p,
+        duplicate_probability=duplicate_p,
     )
     plans = {device: faults} if not faults.empty else {}
     rig = SimulatedRig(
