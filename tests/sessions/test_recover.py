@@ -14,32 +14,17 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import topics
-from schemas.conditions import ClipName
 from schemas.messages import WrenchSample
-from schemas.session import CropBox, Pose, RigGeometry, SessionInfo
 from sessions.errors import RecoveryError, SessionExistsError
 from sessions.recover import default_output, recover_session
 from sessions.writer import SessionWriter
+from tests.dataset import fixtures_sessions as fx
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def info() -> SessionInfo:
-    geometry = RigGeometry(
-        camera_pose=Pose(position_m=[0, 0, 0.2], orientation_xyzw=[1, 0, 0, 0]),
-        image_width=160,
-        image_height=90,
-        robot_base_offset_m=[0, 0, 0],
-        stage_drop_m=0.0,
-        tissue_crop_box=CropBox(x=0, y=0, width=50, height=50),
-    )
-    return SessionInfo(
-        clip=ClipName.parse("C_M1_T1_05"), start_time_ns=0, rig=geometry, software_version="t"
-    )
-
-
 def write_session(path: Path, seconds: int = 5) -> Path:
-    with SessionWriter(path, info(), chunk_span_s=1.0) as w:
+    with SessionWriter(path, fx.session_info("C_M1_T1_05", start_ns=0), chunk_span_s=1.0) as w:
         w.add_attachment("rig.toml", b"x = 1\n", "application/toml")
         for i in range(seconds * 1000):
             msg = WrenchSample(

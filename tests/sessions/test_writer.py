@@ -12,11 +12,16 @@ from schemas.messages import WrenchSample
 from sessions.errors import SessionExistsError, SessionWriteError
 from sessions.files import partial_path
 from sessions.writer import SessionWriter
-from tests.sessions.writer_inputs import T0, session_info, wrench
+from tests.dataset import fixtures_sessions as fx
+from tests.sessions.writer_inputs import wrench
+
+CLIP = "C_M1_T1_03"
+#: The session's start (the header's), ns; sample ``i`` is stamped ``T0 + i`` ms.
+T0 = fx.START_NS
 
 
 def _write(path: Path, seconds: float = 3.0) -> Path:
-    with SessionWriter(path, session_info()) as w:
+    with SessionWriter(path, fx.session_info(CLIP)) as w:
         for i in range(int(seconds * 1000)):
             w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000, sequence=i)
         w.write_image(
@@ -62,16 +67,16 @@ def test_a_chunk_closes_every_second_of_log_time(tmp_path: Path) -> None:
 def test_refuses_to_overwrite_a_session_or_its_partial(tmp_path: Path) -> None:
     path = _write(tmp_path / "C_M1_T1_03.mcap")
     with pytest.raises(SessionExistsError, match="not overwriting"):
-        SessionWriter(path, session_info())
+        SessionWriter(path, fx.session_info(CLIP))
     other = tmp_path / "C_M1_T1_04.mcap"
     partial_path(other).write_bytes(b"")
     with pytest.raises(SessionExistsError):
-        SessionWriter(other, session_info())
+        SessionWriter(other, fx.session_info(CLIP))
 
 
 def test_an_exception_leaves_a_readable_partial(tmp_path: Path) -> None:
     path = tmp_path / "C_M1_T1_03.mcap"
-    with pytest.raises(RuntimeError), SessionWriter(path, session_info()) as w:
+    with pytest.raises(RuntimeError), SessionWriter(path, fx.session_info(CLIP)) as w:
         for i in range(1500):
             w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000)
         raise RuntimeError("operator pulled the plug")
@@ -85,7 +90,7 @@ def test_an_exception_leaves_a_readable_partial(tmp_path: Path) -> None:
 def test_flushed_chunks_survive_truncation(tmp_path: Path) -> None:
     """What a SIGKILL leaves: the file ends mid-way; every flushed chunk is still whole."""
     path = tmp_path / "C_M1_T1_03.mcap"
-    w = SessionWriter(path, session_info())
+    w = SessionWriter(path, fx.session_info(CLIP))
     for i in range(2500):
         w.write(topics.FORCE, wrench(i), T0 + i * 1_000_000)
     # No finish(): read what is on disk as a crash would leave it.
@@ -120,7 +125,7 @@ class _FullDisk:
 
 def test_disk_full_is_a_clear_error(tmp_path: Path) -> None:
     path = tmp_path / "C_M1_T1_03.mcap"
-    w = SessionWriter(path, session_info())
+    w = SessionWriter(path, fx.session_info(CLIP))
     full = _FullDisk(w._stream, limit=20_000)
     w._writer._Writer__stream = full  # type: ignore[attr-defined]
     with pytest.raises(SessionWriteError, match="No space left"):

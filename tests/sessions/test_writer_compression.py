@@ -12,15 +12,19 @@ from acquisition.encoding import encode_image
 from schemas import topics
 from sessions.reader import SessionReader
 from sessions.writer import SessionWriter
-from tests.sessions.writer_inputs import IMAGE_HEIGHT, IMAGE_WIDTH, T0, session_info, wrench
+from tests.dataset import fixtures_sessions as fx
+from tests.sessions.writer_inputs import wrench
+
+CLIP = "C_M1_T1_03"
+#: The session's start (the header's), ns; sample ``i`` is stamped ``T0 + i`` ms.
+T0 = fx.START_NS
 
 
 def test_image_chunks_are_stored_uncompressed_and_the_rest_zstd(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
-    # Noise, so that the PNG stays large.
-    frame = rng.integers(0, 256, size=(IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
+    frame = rng.integers(0, 256, size=(180, 320, 3), dtype=np.uint8)  # noisy: PNG stays large
     png = encode_image(frame, "png")
-    with SessionWriter(tmp_path / "s.mcap", session_info(), chunk_span_s=0.5) as w:
+    with SessionWriter(tmp_path / "s.mcap", fx.session_info(CLIP), chunk_span_s=0.5) as w:
         # 0.0-1.0 s: force only; 1.0-2.0 s: force and a 30 Hz camera.
         for i in range(2000):
             t = T0 + i * 1_000_000
