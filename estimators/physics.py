@@ -1,24 +1,9 @@
 """The physics-based baseline and the dVRK's own estimate, on a dataset's rows (contract 4).
 
-Joint-space dynamics, linear in its parameters, identified per arm joint (joints 1-6; the jaw is
-left out) by least squares on free-space rows of the training clips::
-
-    τ_j ≈ φ_j(q, q̇, q̈) · θ_j
-
-The regressor ``φ_j`` (names in :func:`feature_names`):
-
-- joints 1-3 (outer yaw, outer pitch, insertion): ``offset`` (F_o), ``viscous`` (q̇_j),
-  ``coulomb`` (tanh(q̇_j/ε)), ``inertia`` (q̈_j), and gravity terms of the counterweighted
-  parallelogram and the insertion carriage: the products ``s1 c1 s2 c2 s1c2 c1c2 s1s2 c1s2`` of
-  sin/cos of q1 and q2 (the direction of the shaft), each alone and times the insertion q3 (the
-  carriage's lever arm moves with insertion), plus ``q3``;
-- joints 4-6 (roll, wrist pitch, wrist yaw: cable-driven, so their friction couples through
-  the tool's actuator coupling): ``offset``, ``inertia`` (q̈_j), ``spring`` (q_j: the roll
-  spring), and viscous and Coulomb terms of the velocities of joints 4-6 and of the jaw (its
-  cables share the wrist's actuators; the jaw's own effort is not used).
-
-q̈ comes from q̇ low-passed (zero-phase Butterworth, :attr:`PhysicsSettings.lowpass_hz`) and
-differentiated against the row timestamps, per clip. Free space: sensor force norm below
+The joint-space dynamics ``τ_j ≈ φ_j(q, q̇, q̈) · θ_j`` (regressor in
+:mod:`estimators.kinematics`) are identified per arm joint (joints 1-6; the jaw is left out) by
+least squares on free-space rows of the training clips. q̈ is computed per clip with the
+low-pass of :attr:`PhysicsSettings.lowpass_hz`. Free space: sensor force norm below
 :attr:`PhysicsSettings.free_force_n` and a clean row (``flags == 0``).
 
 The tip force: the external joint effort ``τ − τ_model`` through the recorded body Jacobian,
@@ -36,38 +21,35 @@ map (one rig calibration for both rows); :func:`fit_dvrk_frame_map` fits one to 
 estimate for when the dynamics cannot be identified (that map also absorbs some of the
 estimate's pose-dependent bias, so it flatters it slightly).
 
-A fitted model is a run directory holding ``physics.json`` (:func:`save_run`, :func:`load_run`),
-so ``acq score`` takes it beside the networks' runs.
+A fitted model is saved as a run directory by :mod:`estimators.physics_run`, so ``acq score``
+takes it beside the networks' runs.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
-from scipy.signal import butter, sosfiltfilt
 
 from estimators.errors import EstimatorError
+from estimators.kinematics import (
+    F64,
+    N_ARM,
+    FrameMap,
+    body_to_base,
+    feature_names,
+    fit_frame_map,
+    joint_acceleration,
+    regressor,
+)
 from schemas.features import SLICES
-from schemas.files import write_bytes_atomic
 from schemas.manifest import Split
-
-F64 = npt.NDArray[np.float64]
-
-PHYSICS_FILE = "physics.json"
-PHYSICS_VERSION = 1
-
-#: Arm joints used by the baseline (0-based: q1..q6; the jaw is excluded).
-N_ARM = 6
-
-FrameMap = Literal["orthogonal", "rotation", "none"]
 
 #: Columns the baseline reads from a split.
 PHYSICS_COLUMNS: tuple[str, ...] = (
@@ -80,8 +62,6 @@ PHYSICS_COLUMNS: tuple[str, ...] = (
     "jacobian",
     "flags",
 )
-
-_TRIG_NAMES = ("s1", "c1", "s2", "c2", "s1c2", "c1c2", "s1s2", "c1s2")
 
 
 @dataclass(frozen=True)
@@ -120,96 +100,13 @@ class PhysicsModel:
     fit_info: dict[str, Any] = field(default_factory=dict)
 
     def theta(self, joint: int) -> F64:
-        """Parameters of joint ``joint`` (0-based), in :func:`feature_names` order."""
+        """Parameters of joint ``joint`` (0-based), in ``kinematics.feature_names`` order."""
         return np.asarray(self.parameters[joint], dtype=np.float64)
 
     @property
     def frame(self) -> F64:
         """(3, 3) map from the PSM base frame to the sensor frame."""
         return np.asarray(self.frame_matrix, dtype=np.float64)
-
-
-# --------------------------------------------------------------------------------------------
-# The regressor
-
-
-def feature_names(joint: int) -> list[str]:
-    """Regressor column names of arm joint ``joint`` (0-based, 0..5)."""
-    if not 0 <= joint < N_ARM:
-        raise EstimatorError(f"arm joint {joint} out of range 0..{N_ARM - 1}")
-    if joint < 3:
-        return [
-            "offset",
-            "viscous",
-            "coulomb",
-            "inertia",
-            *(f"g:{t}" for t in _TRIG_NAMES),
-            "g:q3",
-            *(f"g:q3*{t}" for t in _TRIG_NAMES),
-        ]
-    return [
-        "offset",
-        "inertia",
-        "spring",
-        *(f"viscous:q{k + 1}" for k in range(3, 7)),
-        *(f"coulomb:q{k + 1}" for k in range(3, 7)),
-    ]
-
-
-def regressor(q: F64, qd: F64, qdd: F64, joint: int, coulomb_velocity: float) -> F64:
-    """Regressor matrix (n, p) of arm joint ``joint`` (0-based).
-
-    ``q`` (n, ≥6) and ``qdd`` (n, ≥6) of joints 1..6; ``qd`` (n, 7) of joints 1..6 and the jaw.
-    """
-    if qd.shape[1] < 7:
-        raise EstimatorError(f"regressor needs 7 joint velocities (jaw last), got {qd.shape[1]}")
-    n = q.shape[0]
-    ones = np.ones(n)
-    if joint < 3:
-        s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
-        s2, c2 = np.sin(q[:, 1]), np.cos(q[:, 1])
-        trig = [s1, c1, s2, c2, s1 * c2, c1 * c2, s1 * s2, c1 * s2]
-        q3 = q[:, 2]
-        cols = [
-            ones,
-            qd[:, joint],
-            np.tanh(qd[:, joint] / coulomb_velocity),
-            qdd[:, joint],
-            *trig,
-            q3,
-            *(q3 * t for t in trig),
-        ]
-    else:
-        cols = [
-            ones,
-            qdd[:, joint],
-            q[:, joint],
-            *(qd[:, k] for k in range(3, 7)),
-            *(np.tanh(qd[:, k] / coulomb_velocity) for k in range(3, 7)),
-        ]
-    return np.column_stack(cols)
-
-
-def joint_acceleration(qd: F64, time_s: F64, lowpass_hz: float, order: int) -> F64:
-    """q̈ (n, k) of one clip: q̇ (n, k) low-passed (zero phase) and differentiated in time.
-
-    Clips too short for the filter's padding are differentiated unfiltered; a single row gets
-    zero acceleration.
-    """
-    n = qd.shape[0]
-    if n < 2:
-        return np.zeros_like(qd)
-    dt = np.diff(time_s)
-    if np.any(dt <= 0):
-        raise EstimatorError("timestamps must increase within a clip to differentiate q̇")
-    rate_hz = 1.0 / float(np.median(dt))
-    smooth = qd
-    if lowpass_hz < 0.5 * rate_hz:
-        sos = butter(order, lowpass_hz, btype="low", fs=rate_hz, output="sos")
-        padlen = 3 * (2 * len(sos) + 1)
-        if n > padlen:
-            smooth = sosfiltfilt(sos, qd, axis=0)
-    return np.asarray(np.gradient(smooth, time_s, axis=0), dtype=np.float64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -300,40 +197,6 @@ def arm_rows(table: pa.Table, settings: PhysicsSettings) -> ArmRows:
         flags=np.asarray(table.column("flags").to_numpy(), dtype=np.int64)[order],
         qdd=qdd,
     )
-
-
-# --------------------------------------------------------------------------------------------
-# Frames
-
-
-def quaternion_to_matrix(quat_xyzw: F64) -> F64:
-    """Rotation matrices (n, 3, 3) from unit quaternions (n, 4) in x y z w order."""
-    q = quat_xyzw / np.linalg.norm(quat_xyzw, axis=1, keepdims=True)
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
-
-
-def body_to_base(force_body_n: F64, quat_xyzw: F64) -> F64:
-    """Force (n, 3) from the tool-tip (body) frame to the PSM base frame."""
-    out = np.einsum("nij,nj->ni", quaternion_to_matrix(quat_xyzw), force_body_n)
-    return np.asarray(out, dtype=np.float64)
-
-
-def fit_frame_map(source_n: F64, target_n: F64, kind: FrameMap) -> F64:
-    """The 3×3 matrix M minimising ‖M·source − target‖ over rows (orthogonal Procrustes)."""
-    if kind == "none" or source_n.shape[0] == 0:
-        return np.eye(3)
-    u, _, vt = np.linalg.svd(target_n.T @ source_n)
-    if kind == "rotation" and np.linalg.det(u @ vt) < 0:
-        u[:, -1] *= -1.0
-    return np.asarray(u @ vt, dtype=np.float64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -461,95 +324,3 @@ def predict(model: PhysicsModel, dataset_root: Path, split: str) -> ForcePredict
     """The baseline's sensor-frame force on every row of a split."""
     rows = load_rows(dataset_root, split, model.settings)
     return predictions(rows, estimate(model, rows))
-
-
-# --------------------------------------------------------------------------------------------
-# Run directories
-
-
-def is_physics_run(run_dir: Path) -> bool:
-    """Whether ``run_dir`` holds a fitted physics baseline."""
-    return (run_dir / PHYSICS_FILE).is_file()
-
-
-def to_json(model: PhysicsModel) -> dict[str, Any]:
-    """The JSON document of ``physics.json``."""
-    s = model.settings
-    return {
-        "kind": "physics",
-        "version": PHYSICS_VERSION,
-        "label": "physics",
-        "settings": {
-            "free_force_n": s.free_force_n,
-            "coulomb_velocity": s.coulomb_velocity,
-            "lowpass_hz": s.lowpass_hz,
-            "lowpass_order": s.lowpass_order,
-            "ridge": s.ridge,
-            "frame_map": s.frame_map,
-        },
-        "joints": [
-            {"joint": j + 1, "features": feature_names(j), "parameters": list(model.parameters[j])}
-            for j in range(N_ARM)
-        ],
-        "frame_matrix": [list(r) for r in model.frame_matrix],
-        "fit": model.fit_info,
-    }
-
-
-def from_json(doc: dict[str, Any], source: str) -> PhysicsModel:
-    """Parse a ``physics.json`` document; errors name ``source``."""
-    try:
-        if doc.get("kind") != "physics" or doc.get("version") != PHYSICS_VERSION:
-            raise EstimatorError(f"{source}: not a version {PHYSICS_VERSION} physics run")
-        raw = doc["settings"]
-        frame_map = raw["frame_map"]
-        if frame_map not in ("orthogonal", "rotation", "none"):
-            raise EstimatorError(f"{source}: settings.frame_map {frame_map!r} unknown")
-        settings = PhysicsSettings(
-            free_force_n=float(raw["free_force_n"]),
-            coulomb_velocity=float(raw["coulomb_velocity"]),
-            lowpass_hz=float(raw["lowpass_hz"]),
-            lowpass_order=int(raw["lowpass_order"]),
-            ridge=float(raw["ridge"]),
-            frame_map=frame_map,
-        )
-        params: list[tuple[float, ...]] = []
-        for j, entry in enumerate(doc["joints"]):
-            if list(entry["features"]) != feature_names(j):
-                raise EstimatorError(f"{source}: joints[{j}].features differ from this regressor")
-            params.append(tuple(float(v) for v in entry["parameters"]))
-        if len(params) != N_ARM:
-            raise EstimatorError(f"{source}: expected {N_ARM} joints, found {len(params)}")
-        frame = tuple(tuple(float(v) for v in r) for r in doc["frame_matrix"])
-        if len(frame) != 3 or any(len(r) != 3 for r in frame):
-            raise EstimatorError(f"{source}: frame_matrix must be 3×3")
-    except (KeyError, TypeError, ValueError) as exc:
-        raise EstimatorError(f"{source}: malformed physics run: {exc!r}") from exc
-    return PhysicsModel(
-        parameters=tuple(params),
-        frame_matrix=frame,
-        settings=settings,
-        fit_info=dict(doc.get("fit", {})),
-    )
-
-
-def save_run(model: PhysicsModel, run_dir: Path) -> Path:
-    """Write ``run_dir/physics.json`` (directory created); returns the file's path."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    path = run_dir / PHYSICS_FILE
-    write_bytes_atomic(path, (json.dumps(to_json(model), indent=2) + "\n").encode("utf-8"))
-    return path
-
-
-def load_run(run_dir: Path) -> PhysicsModel:
-    """Read a physics run directory written by :func:`save_run`."""
-    path = run_dir / PHYSICS_FILE
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise EstimatorError(f"{path}: cannot read physics run: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise EstimatorError(f"{path}: not valid JSON: {exc}") from exc
-    if not isinstance(doc, dict):
-        raise EstimatorError(f"{path}: expected a JSON object")
-    return from_json(doc, str(path))

@@ -17,7 +17,8 @@ from schemas.conditions import TABLE_CONDITIONS
 from schemas.features import FORCE_LABELS
 
 if TYPE_CHECKING:
-    from estimators.score import Labels, ModelScore
+    from estimators.score_labels import Labels
+    from estimators.score_table import ModelScore
 
 mpl.use("Agg")
 

@@ -30,10 +30,8 @@ time. Only rank 0 writes the run directory.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import random
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -55,36 +53,15 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 from torch import Tensor, nn
-from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader
 
-from estimators import distributed, syncbn
-from estimators.backbone import load_pretrained
-from estimators.data import (
-    SHUFFLE_ROW_GROUPS,
-    FrameDataset,
-    Normalisation,
-    SequenceDataset,
-    collate_samples,
-    load_info,
-    loader_worker_init,
-)
-from estimators.errors import ModelConfigError, RunDirError
+from estimators import distributed
+from estimators.data import Normalisation
+from estimators.errors import ModelConfigError
 from estimators.imageinput import prepare_images
-from estimators.models import ModelKind, backbone_of, build_model
-from estimators.runs import (
-    RUN_FORMAT,
-    RunPaths,
-    TrainConfig,
-    load_checkpoint,
-    make_dataset,
-    new_run_config,
-    prepare_run_dir,
-    read_run_config,
-    save_checkpoint,
-    write_run_config,
-)
-from estimators.samplers import ClipSampler, RowGroupSampler
+from estimators.models import ModelKind
+from estimators.runs import TrainConfig
+from estimators.train_setup import TrainingRun, autocast_dtype, set_up_run
+from estimators.train_state import TrainProgress, record_epoch, restore
 
 #: Study learning rates per model.
 DEFAULT_LR: dict[ModelKind, float] = {
@@ -101,9 +78,6 @@ DEFAULTS: dict[ModelKind, tuple[int, int]] = {
     ModelKind.VS: (32, 30),
     ModelKind.RNN: (8, 20),
 }
-
-#: Fields that must not change when a run is resumed.
-_RESUME_FIXED = ("model", "lr", "l1_weight", "weight_decay", "seed", "ablate")
 
 _log = logging.getLogger(__name__)
 #: Within an epoch, at most one progress log line per this many seconds.
@@ -133,68 +107,16 @@ def loss_fn(pred: Tensor, target: Tensor, l1_weight: float) -> Tensor:
     return (err**2).mean() + l1_weight * err.abs().mean()
 
 
-def seed_everything(seed: int) -> None:
-    """Seed Python, NumPy and torch (CPU and CUDA)."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def _device(config: TrainConfig, ctx: distributed.DistContext) -> torch.device:
-    dev = torch.device(config.device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ModelConfigError("--device cuda: no CUDA device is available (torch sees none)")
-    if dev.type not in {"cpu", "cuda"}:
-        raise ModelConfigError(f"--device {config.device}: expected cpu or cuda")
-    if dev.type == "cuda" and ctx.distributed:
-        return torch.device("cuda", ctx.local_rank)  # one GPU per process
-    return dev
-
-
-def _autocast_dtype(dev: torch.device) -> torch.dtype:
-    if dev.type == "cuda" and torch.cuda.is_bf16_supported():
-        return torch.bfloat16
-    return torch.float16
-
-
-def _sampler(
-    ds: FrameDataset | SequenceDataset,
-    shuffle: bool,
-    seed: int,
-    ctx: distributed.DistContext | None = None,
-) -> RowGroupSampler | ClipSampler:
-    sampler: RowGroupSampler | ClipSampler
-    if isinstance(ds, SequenceDataset):
-        sampler = ClipSampler(ds.by_clip, shuffle=shuffle, seed=seed)
-    else:
-        # S reads no images, so nothing keeps its shuffle local.
-        window = None if not ds.load_images else SHUFFLE_ROW_GROUPS
-        sampler = RowGroupSampler(ds.rows, shuffle=shuffle, seed=seed, window=window)
-    if ctx is not None and ctx.distributed:
-        sampler.shard(ctx.rank, ctx.world_size, even=shuffle)
-    return sampler
-
-
-def _loader(
-    ds: FrameDataset | SequenceDataset,
-    config: TrainConfig,
-    train: bool,
-    dev: torch.device,
-    ctx: distributed.DistContext | None = None,
-) -> tuple[DataLoader[Any], RowGroupSampler | ClipSampler]:
-    sampler = _sampler(ds, train, config.seed, ctx)
-    loader = DataLoader(
-        ds,
-        batch_size=config.batch_size,
-        sampler=sampler,
-        num_workers=config.workers,
-        worker_init_fn=loader_worker_init,
-        collate_fn=collate_samples,
-        pin_memory=dev.type == "cuda",
-        drop_last=train and len(sampler) > config.batch_size,
-        persistent_workers=config.workers > 0,  # keeps each worker's files and clip cache
-    )
-    return loader, sampler
+def _forward(
+    model: nn.Module, batch: dict[str, Any], dev: torch.device, amp: bool
+) -> tuple[Tensor, Tensor]:
+    """``model``'s z-scored force for ``batch`` (under autocast with ``amp``) and the target."""
+    image = prepare_images(batch["image"], dev)
+    state = batch["state"].to(dev, non_blocking=True)
+    target = batch["force"].to(dev, non_blocking=True)
+    with torch.autocast(dev.type, dtype=autocast_dtype(dev), enabled=amp):
+        pred = model(image, state)
+    return pred, target
 
 
 def _progress(enabled: bool) -> Progress:
@@ -225,11 +147,7 @@ def _eval_sums(
     std = torch.as_tensor(norm.force_std, device=dev)
     with torch.inference_mode():
         for batch in batches:
-            image = prepare_images(batch["image"], dev)
-            state = batch["state"].to(dev, non_blocking=True)
-            target = batch["force"].to(dev, non_blocking=True)
-            with torch.autocast(dev.type, dtype=_autocast_dtype(dev), enabled=amp):
-                pred = model(image, state)
+            pred, target = _forward(model, batch, dev, amp)
             k = len(target)
             sums[0] += float(loss_fn(pred, target, l1_weight)) * k
             sums[1:4] += (((pred.float() - target) * std) ** 2).sum(dim=0).double().cpu().numpy()
@@ -244,155 +162,8 @@ def _mean_of_sums(sums: NDArray[np.float64]) -> tuple[float, list[float]]:
     return float(sums[0] / n), np.sqrt(sums[1:4] / n).tolist()
 
 
-def evaluate(
-    model: nn.Module,
-    batches: Iterable[dict[str, Any]],
-    norm: Normalisation,
-    dev: torch.device,
-    l1_weight: float,
-    amp: bool,
-) -> tuple[float, list[float]]:
-    """Mean loss (z-scored) and RMSE per axis in N over ``batches``."""
-    return _mean_of_sums(_eval_sums(model, batches, norm, dev, l1_weight, amp))
-
-
-def _check_resume(old: TrainConfig, new: TrainConfig, run_dir: Path) -> None:
-    diff = [f for f in _RESUME_FIXED if getattr(old, f) != getattr(new, f)]
-    if old.batch_size * old.world_size != new.batch_size * new.world_size:
-        diff.append("batch_size × processes")
-    if old.dataset != new.dataset and Path(old.dataset).resolve() != Path(new.dataset).resolve():
-        diff.append("dataset")
-    if diff:
-        raise RunDirError(f"{run_dir}: --resume with changed option(s) {diff}; use a new --out")
-
-
-@dataclass
-class _Run:
-    """Everything one training run holds while its epochs go by."""
-
-    config: TrainConfig
-    ctx: distributed.DistContext
-    dev: torch.device
-    amp: bool
-    paths: RunPaths
-    norm: Normalisation
-    raw: nn.Module
-    """The network itself (what checkpoints hold and validation runs)."""
-    model: nn.Module
-    """What the training step calls: ``raw`` or its DistributedDataParallel wrapper."""
-    optim: torch.optim.Optimizer
-    scaler: torch.amp.GradScaler
-    use_scaler: bool
-    train_loader: DataLoader[Any]
-    train_sampler: RowGroupSampler | ClipSampler
-    val_loader: DataLoader[Any]
-
-
-@dataclass
-class _Progress:
-    """Where a run stands between epochs (what a checkpoint resumes)."""
-
-    start_epoch: int = 0
-    step: int = 0
-    best_loss: float = math.inf
-    best_epoch: int = -1
-    first_val: float = math.nan
-    last_val: float = math.nan
-    epochs_run: int = 0
-
-
-def _datasets(
-    config: TrainConfig,
-) -> tuple[FrameDataset | SequenceDataset, FrameDataset | SequenceDataset, Normalisation]:
-    root = Path(config.dataset)
-    train_ds = make_dataset(
-        config.model, root, config.train_split, ablate=config.ablate, normalisation=None
-    )
-    norm = train_ds.frames.norm if isinstance(train_ds, SequenceDataset) else train_ds.norm
-    val_ds = make_dataset(
-        config.model, root, config.val_split, ablate=config.ablate, normalisation=norm
-    )
-    return train_ds, val_ds, norm
-
-
-def _network(config: TrainConfig, ctx: distributed.DistContext, dev: torch.device) -> nn.Module:
-    model = build_model(config.model)
-    if config.pretrained:
-        bb = backbone_of(model)
-        if bb is not None:
-            load_pretrained(bb, Path(config.pretrained))
-    # BatchNorm statistics over the global batch, with BatchNorm's parameter and buffer names
-    # (checkpoints load into the plain network). torch's SyncBatchNorm is CUDA-only.
-    if ctx.distributed and dev.type == "cuda":
-        model = nn.SyncBatchNorm.convert_sync_batchnorm(model)  # type: ignore[no-untyped-call]
-    elif ctx.distributed:
-        model = syncbn.convert(model)
-    return model.to(dev)
-
-
-def _prepare_dir(config: TrainConfig, norm: Normalisation, resume: bool, force: bool) -> None:
-    """Rank 0's part of the set-up: the run directory, the resume check, ``config.json``."""
-    run_dir = Path(config.out)
-    paths = prepare_run_dir(run_dir, resume=resume, force=force)
-    if resume:
-        _check_resume(read_run_config(run_dir).train, config, run_dir)
-    write_run_config(paths, new_run_config(config, norm))
-
-
-def _restore(run: _Run) -> _Progress:
-    """Load ``last.pt`` into the network, optimiser and scaler (every rank reads it)."""
-    ckpt = load_checkpoint(run.paths.last)
-    run.raw.load_state_dict(ckpt["model"])
-    run.optim.load_state_dict(ckpt["optimizer"])
-    if run.use_scaler and ckpt.get("scaler"):
-        run.scaler.load_state_dict(ckpt["scaler"])
-    return _Progress(
-        start_epoch=int(ckpt["epoch"]) + 1,
-        step=int(ckpt["step"]),
-        best_loss=float(ckpt["best_val_loss"]),
-        best_epoch=int(ckpt["best_epoch"]),
-        first_val=float(ckpt.get("first_val_loss", math.nan)),
-    )
-
-
-def _set_up(config: TrainConfig, ctx: distributed.DistContext, resume: bool, force: bool) -> _Run:
-    dev = _device(config, ctx)
-    amp = config.amp and dev.type == "cuda"
-    load_info(Path(config.dataset))  # fail on a bad dataset before touching the run directory
-    if config.pretrained and not config.model.kind.uses_images:
-        raise ModelConfigError("--pretrained: model s has no image backbone")
-    seed_everything(config.seed)  # the same initial weights on every rank
-    train_ds, val_ds, norm = _datasets(config)
-    distributed.main_first(ctx, lambda: _prepare_dir(config, norm, resume, force))
-    raw = _network(config, ctx, dev)
-    params = [p for p in raw.parameters() if p.requires_grad]
-    use_scaler = amp and _autocast_dtype(dev) == torch.float16
-    model: nn.Module = raw
-    if ctx.distributed:
-        ids = [dev.index] if dev.type == "cuda" else None
-        model = DistributedDataParallel(raw, device_ids=ids)
-    train_loader, train_sampler = _loader(train_ds, config, True, dev, ctx)
-    val_loader, _ = _loader(val_ds, config, False, dev, ctx)
-    return _Run(
-        config=config,
-        ctx=ctx,
-        dev=dev,
-        amp=amp,
-        paths=RunPaths(Path(config.out)),
-        norm=norm,
-        raw=raw,
-        model=model,
-        optim=torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay),
-        scaler=torch.amp.GradScaler("cuda", enabled=use_scaler),
-        use_scaler=use_scaler,
-        train_loader=train_loader,
-        train_sampler=train_sampler,
-        val_loader=val_loader,
-    )
-
-
 def _train_epoch(
-    run: _Run, epoch: int, state: _Progress, progress: Progress
+    run: TrainingRun, epoch: int, state: TrainProgress, progress: Progress
 ) -> tuple[float, int, float, TaskID]:
     """One epoch's steps; returns the mean training loss over all ranks, the samples all
     ranks trained on, the seconds it took and the progress task."""
@@ -406,11 +177,7 @@ def _train_epoch(
     t0 = last_log = time.perf_counter()
     run_loss, seen = 0.0, 0
     for done, batch in enumerate(run.train_loader, start=1):
-        image = prepare_images(batch["image"], run.dev)
-        state_in = batch["state"].to(run.dev, non_blocking=True)
-        target = batch["force"].to(run.dev, non_blocking=True)
-        with torch.autocast(run.dev.type, dtype=_autocast_dtype(run.dev), enabled=run.amp):
-            pred = run.model(image, state_in)
+        pred, target = _forward(run.model, batch, run.dev, run.amp)
         loss = loss_fn(pred, target, cfg.l1_weight)
         run.optim.zero_grad(set_to_none=True)
         run.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
@@ -440,7 +207,7 @@ def _train_epoch(
     return float(loss_sum / max(seen_all, 1)), int(seen_all), train_time, task
 
 
-def _validate(run: _Run) -> tuple[float, list[float]]:
+def _validate(run: TrainingRun) -> tuple[float, list[float]]:
     """Validation loss and RMSE per axis (N) over the whole split: each rank scores its shard
     with the bare network (no collective inside, so shards of unequal length are fine)."""
     cfg = run.config
@@ -448,30 +215,7 @@ def _validate(run: _Run) -> tuple[float, list[float]]:
     return _mean_of_sums(distributed.all_sum(sums, run.ctx))
 
 
-def _record(run: _Run, epoch: int, state: _Progress, row: dict[str, Any], is_best: bool) -> None:
-    """Append ``row`` to ``metrics.jsonl`` and save the checkpoints (rank 0 only)."""
-    with run.paths.metrics.open("a", encoding="utf-8") as f:
-        f.write(json.dumps(row) + "\n")
-    payload: dict[str, Any] = {
-        "format": RUN_FORMAT,
-        "epoch": epoch,
-        "step": state.step,
-        "val_loss": row["val_loss"],
-        "best_val_loss": state.best_loss,
-        "best_epoch": state.best_epoch,
-        "first_val_loss": state.first_val,
-        "model": run.raw.state_dict(),
-        "optimizer": run.optim.state_dict(),
-        "scaler": run.scaler.state_dict() if run.use_scaler else None,
-        "model_config": run.config.model.model_dump(mode="json"),
-        "normalisation": run.norm.to_dict(),
-    }
-    save_checkpoint(run.paths.last, payload)
-    if is_best:
-        save_checkpoint(run.paths.best, payload)
-
-
-def _epoch(run: _Run, epoch: int, state: _Progress, progress: Progress) -> None:
+def _epoch(run: TrainingRun, epoch: int, state: TrainProgress, progress: Progress) -> None:
     """Train, validate and record one epoch."""
     train_loss, seen, train_time, task = _train_epoch(run, epoch, state, progress)
     val_loss, rmse = _validate(run)
@@ -497,7 +241,7 @@ def _epoch(run: _Run, epoch: int, state: _Progress, progress: Progress) -> None:
         "time_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
     if run.ctx.is_main:
-        _record(run, epoch, state, row, is_best)
+        record_epoch(run, epoch, state, row, is_best)
         _log.info(
             "epoch %d/%d: train loss %.4f, val loss %.4f%s, val RMSE %.3f N, %.1f samples/s, "
             "%.1f s",
@@ -536,8 +280,8 @@ def _train(
     show_progress: bool,
 ) -> TrainResult:
     config = config.model_copy(update={"world_size": ctx.world_size})
-    run = _set_up(config, ctx, resume, force)
-    state = _restore(run) if resume else _Progress()
+    run = set_up_run(config, ctx, resume, force)
+    state = restore(run) if resume else TrainProgress()
     global_batch = config.batch_size * ctx.world_size
     show = show_progress and ctx.is_main
     if show and ctx.distributed:

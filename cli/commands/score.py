@@ -45,7 +45,8 @@ def score(
     for run in runs or []:
         if not run.is_dir():
             raise fail(f"run directory {run} does not exist")
-    from estimators.score import rich_table, score_dataset
+    from estimators.score import score_dataset
+    from estimators.score_table import rich_table
 
     status = Console(stderr=True).status("scoring the test splits …")
     with domain_errors(), status:

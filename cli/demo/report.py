@@ -63,7 +63,7 @@ class DemoResult:
 
 def _column_titles() -> Mapping[str, str]:
     try:
-        from estimators.score import COLUMN_TITLES
+        from estimators.score_table import COLUMN_TITLES
     except ImportError:  # the table still renders with the JSON's column keys
         return {}
     return COLUMN_TITLES

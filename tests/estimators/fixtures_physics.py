@@ -1,7 +1,7 @@
 """Builders of tiny datasets (contract 4) for the physics, scoring and explain tests.
 
 Rows follow ``schemas.dataset.ROW_COLUMNS``. Joint efforts come from a known linear dynamics
-model (``estimators.physics``' regressor with known parameters) plus ``J_bᵀ·w`` for a known
+model (``estimators.kinematics``' regressor with known parameters) plus ``J_bᵀ·w`` for a known
 body-frame tip force, so a fit can be checked against the truth.
 """
 
@@ -18,7 +18,7 @@ import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from estimators import physics
+from estimators import kinematics, physics
 from schemas.conditions import ClipName
 from schemas.dataset import (
     CurationParameters,
@@ -39,7 +39,7 @@ FPS = 30.0
 def true_parameters(seed: int = 0) -> list[F64]:
     """Known parameters per arm joint, sized as the regressor."""
     rng = np.random.default_rng(seed)
-    return [rng.normal(0.0, 0.3, len(physics.feature_names(j))) for j in range(physics.N_ARM)]
+    return [rng.normal(0.0, 0.3, len(kinematics.feature_names(j))) for j in range(kinematics.N_ARM)]
 
 
 def random_rotations(rng: np.random.Generator, n: int) -> F64:
@@ -83,7 +83,7 @@ def synthetic_clip(
         qd[:, j] = amp * 2 * np.pi * freq * np.cos(2 * np.pi * freq * t + phase)
     q[:, 2] = 0.12 + 0.03 * np.sin(2 * np.pi * 0.2 * t)
     qd[:, 2] = 0.03 * 2 * np.pi * 0.2 * np.cos(2 * np.pi * 0.2 * t)
-    qdd = physics.joint_acceleration(qd[:, :6], t, settings.lowpass_hz, settings.lowpass_order)
+    qdd = kinematics.joint_acceleration(qd[:, :6], t, settings.lowpass_hz, settings.lowpass_order)
     jac = rng.normal(size=(n, 6, 6)) + 3.0 * np.eye(6)
     force_body = np.zeros((n, 3))
     contact = np.zeros(n, dtype=bool)
@@ -93,12 +93,12 @@ def synthetic_clip(
     wrench = np.column_stack([force_body, np.zeros((n, 3))])
     tau = np.zeros((n, 6))
     for j in range(6):
-        phi = physics.regressor(q[:, :6], qd, qdd, j, settings.coulomb_velocity)
+        phi = kinematics.regressor(q[:, :6], qd, qdd, j, settings.coulomb_velocity)
         tau[:, j] = phi @ params[j]
     tau += np.einsum("nji,nj->ni", jac, wrench)
     quat = random_rotations(rng, n)
     frame = np.eye(3) if frame_map is None else frame_map
-    force_sensor = physics.body_to_base(force_body, quat) @ frame.T
+    force_sensor = kinematics.body_to_base(force_body, quat) @ frame.T
     state = np.zeros((n, 54))
     state[:, SLICES["orientation"]] = quat
     state[:, SLICES["joint_position"]] = q

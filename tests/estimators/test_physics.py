@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimators import physics
+from estimators import kinematics, physics, physics_run
 from estimators.errors import EstimatorError
 from tests.estimators import fixtures_physics as fx
 
@@ -24,7 +24,7 @@ def _rows(clips: list[fx.ClipRows]) -> physics.ArmRows:
 def test_fit_recovers_known_parameters(params: list[np.ndarray]) -> None:
     clips = fx.clips_for(["C_M1_T1_00", "L2_M1_T1_00", "R2_M1_T1_00"], 300, params, seed=1)
     model = physics.fit(_rows(clips))
-    for j in range(physics.N_ARM):
+    for j in range(kinematics.N_ARM):
         np.testing.assert_allclose(model.theta(j), params[j], atol=2e-3)
     # Free-space rows only: the contact half (Jᵀ·F in the efforts) did not bias the fit.
     assert model.fit_info["free_rows"] == 3 * 150
@@ -57,7 +57,7 @@ def test_dvrk_estimate_mapped_to_sensor_frame(params: list[np.ndarray]) -> None:
     # The fixture's dVRK estimate is the body force plus 0.3 N on every axis.
     body = rows.dvrk_force_n - 0.3
     np.testing.assert_allclose(frame, np.eye(3), atol=0.05)
-    expected = physics.body_to_base(body, rows.quaternion_xyzw)
+    expected = kinematics.body_to_base(body, rows.quaternion_xyzw)
     assert np.sqrt(np.mean((est - expected) ** 2)) < 0.6
 
 
@@ -71,9 +71,9 @@ def test_run_dir_round_trip(tmp_path: Path, params: list[np.ndarray]) -> None:
     )
     model = physics.fit_dataset(root)
     run = tmp_path / "run"
-    physics.save_run(model, run)
-    assert physics.is_physics_run(run)
-    again = physics.load_run(run)
+    physics_run.save_run(model, run)
+    assert physics_run.is_physics_run(run)
+    again = physics_run.load_run(run)
     assert again.parameters == model.parameters
     assert again.frame_matrix == model.frame_matrix
     pred = physics.predict(again, root, "test_seen")
@@ -82,9 +82,9 @@ def test_run_dir_round_trip(tmp_path: Path, params: list[np.ndarray]) -> None:
 
 
 def test_load_run_errors_name_the_file(tmp_path: Path) -> None:
-    (tmp_path / physics.PHYSICS_FILE).write_text('{"kind": "physics", "version": 1}')
+    (tmp_path / physics_run.PHYSICS_FILE).write_text('{"kind": "physics", "version": 1}')
     with pytest.raises(EstimatorError, match=r"physics\.json"):
-        physics.load_run(tmp_path)
+        physics_run.load_run(tmp_path)
 
 
 def test_too_few_free_rows_is_an_error(params: list[np.ndarray]) -> None:
@@ -97,7 +97,7 @@ def test_too_few_free_rows_is_an_error(params: list[np.ndarray]) -> None:
 def test_acceleration_uses_the_clip_timestamps() -> None:
     t = np.arange(300) / 30.0
     qd = np.column_stack([np.sin(t), 2 * t])
-    qdd = physics.joint_acceleration(qd, t, lowpass_hz=5.0, order=4)
+    qdd = kinematics.joint_acceleration(qd, t, lowpass_hz=5.0, order=4)
     np.testing.assert_allclose(qdd[10:-10, 0], np.cos(t[10:-10]), atol=2e-3)
     np.testing.assert_allclose(qdd[10:-10, 1], 2.0, atol=1e-3)
 
@@ -106,7 +106,7 @@ def test_ridge_fit_stays_close(params: list[np.ndarray]) -> None:
     clips = fx.clips_for(["C_M1_T1_00", "L2_M1_T1_00"], 300, params, seed=12)
     plain = physics.fit(_rows(clips))
     ridge = physics.fit(_rows(clips), physics.PhysicsSettings(ridge=1e-8))
-    for j in range(physics.N_ARM):
+    for j in range(kinematics.N_ARM):
         np.testing.assert_allclose(ridge.theta(j), plain.theta(j), atol=5e-2)
     strong = physics.fit(_rows(clips), physics.PhysicsSettings(ridge=1e3))
     # A strong penalty shrinks the fit: it explains the free-space efforts less well.
@@ -116,8 +116,8 @@ def test_ridge_fit_stays_close(params: list[np.ndarray]) -> None:
 def test_regressor_sizes_match_feature_names() -> None:
     n = 5
     q, qd, qdd = np.zeros((n, 7)), np.zeros((n, 7)), np.zeros((n, 6))
-    for j in range(physics.N_ARM):
-        phi = physics.regressor(q, qd, qdd, j, 0.01)
-        assert phi.shape == (n, len(physics.feature_names(j)))
+    for j in range(kinematics.N_ARM):
+        phi = kinematics.regressor(q, qd, qdd, j, 0.01)
+        assert phi.shape == (n, len(kinematics.feature_names(j)))
     with pytest.raises(EstimatorError, match="7 joint velocities"):
-        physics.regressor(q, qd[:, :6], qdd, 0, 0.01)
+        kinematics.regressor(q, qd[:, :6], qdd, 0, 0.01)

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimators import physics, score
+from estimators import physics, score, score_labels, score_table
 from estimators.errors import EstimatorError
 from tests.estimators import fixtures_physics as fx
 
 
-def _labels(clips: list[str], conditions: list[str], force: np.ndarray) -> score.Labels:
+def _labels(clips: list[str], conditions: list[str], force: np.ndarray) -> score_labels.Labels:
     n = len(clips)
-    return score.Labels(
+    return score_labels.Labels(
         clip=np.asarray(clips, dtype=np.str_),
         condition=np.asarray(conditions, dtype=np.str_),
         frame_index=np.arange(n, dtype=np.int64),
@@ -36,7 +36,7 @@ def test_rmse_per_clip_then_per_condition_by_hand() -> None:
     est[0:2, 0] = [3.0, 4.0]  # C_a fx errors 3, 4 → sqrt(12.5)
     est[2:6, 1] = 1.0  # C_b fy errors all 1 → 1
     est[6:8, 2] = [2.0, -2.0]  # L2_a fz → 2
-    s = score.score_model("m", est, _labels(clips, conds, truth))
+    s = score_table.score_model("m", est, _labels(clips, conds, truth))
     by_clip = {c.clip: c for c in s.clips}
     assert by_clip["C_a"].rmse_n == pytest.approx((np.sqrt(12.5), 0.0, 0.0))
     assert by_clip["C_b"].rmse_n == pytest.approx((0.0, 1.0, 0.0))
@@ -54,19 +54,19 @@ def test_mean_column_ignores_unseen_conditions_and_blanks() -> None:
     clips = ["C_a", "unseen", "tool"]
     conds = ["C", "unseen_material", "unseen_tool"]
     est = np.array([[1.0, 1.0, 1.0], [9.0, 9.0, 9.0], [5.0, 5.0, 5.0]])
-    s = score.score_model("m", est, _labels(clips, conds, np.zeros((3, 3))))
+    s = score_table.score_model("m", est, _labels(clips, conds, np.zeros((3, 3))))
     assert s.cell("mean") == pytest.approx(1.0)
     assert s.cell("unseen_material") == pytest.approx(9.0)
     assert s.cell("L3") is None
-    row = score.table_rows([s])[0]
+    row = score_table.table_rows([s])[0]
     assert row[0] == "m"
-    assert row[1 + score.TABLE_COLUMNS.index("L3")] == ""
-    assert row[1 + score.TABLE_COLUMNS.index("C")] == "1.000"
-    assert row[1 + score.TABLE_COLUMNS.index("mean")] == "1.000"
+    assert row[1 + score_table.TABLE_COLUMNS.index("L3")] == ""
+    assert row[1 + score_table.TABLE_COLUMNS.index("C")] == "1.000"
+    assert row[1 + score_table.TABLE_COLUMNS.index("mean")] == "1.000"
 
 
 def test_table_columns_follow_table_one() -> None:
-    assert score.TABLE_COLUMNS == (
+    assert score_table.TABLE_COLUMNS == (
         "L3",
         "L2",
         "L1",
@@ -81,7 +81,7 @@ def test_table_columns_follow_table_one() -> None:
         "unseen_material",
         "unseen_tool",
     )
-    md = score.to_markdown([])
+    md = score_table.to_markdown([])
     assert md.splitlines()[0] == (
         "| Model | L3 | L2 | L1 | C | R1 | R2 | R3 | Z1 | Z2 | Z3 | Mean | unseen material |"
         " unseen tool |"
@@ -90,7 +90,7 @@ def test_table_columns_follow_table_one() -> None:
 
 def test_trim_mask_drops_head_and_tail_of_each_clip() -> None:
     clip = np.asarray(["a"] * 10 + ["b"] * 5 + ["c"] * 2, dtype=np.str_)
-    kept = score.trim_mask(clip, 3, 2)
+    kept = score_labels.trim_mask(clip, 3, 2)
     assert kept[:10].tolist() == [False] * 3 + [True] * 5 + [False] * 2
     assert kept[10:15].tolist() == [False] * 3 + [False] * 2
     assert not kept[15:].any()
@@ -125,8 +125,8 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_trims_not_applied_twice_and_default(dataset: Path, tmp_path: Path) -> None:
-    labels, trims = score.load_test_labels(dataset)
-    assert trims == {"test_seen": (0, 0), "test_unseen": score.DEFAULT_TEST_TRIM}
+    labels, trims = score_labels.load_test_labels(dataset)
+    assert trims == {"test_seen": (0, 0), "test_unseen": score_labels.DEFAULT_TEST_TRIM}
     seen = np.char.startswith(labels.clip, "C_M1_T1_05") | np.char.startswith(
         labels.clip, "L2_M1_T1_05"
     )
@@ -137,9 +137,9 @@ def test_trims_not_applied_twice_and_default(dataset: Path, tmp_path: Path) -> N
     assert labels.frame_index[first & labels.kept].min() == 80
     assert labels.frame_index[first & labels.kept].max() == 189
     # Without info.json trims or a manifest: the study's trim on both test splits.
-    assert score.split_trims(tmp_path, None) == {
-        "test_seen": score.DEFAULT_TEST_TRIM,
-        "test_unseen": score.DEFAULT_TEST_TRIM,
+    assert score_labels.split_trims(tmp_path, None) == {
+        "test_seen": score_labels.DEFAULT_TEST_TRIM,
+        "test_unseen": score_labels.DEFAULT_TEST_TRIM,
     }
 
 
@@ -153,7 +153,7 @@ def test_manifest_trims_count_as_curated(tmp_path: Path) -> None:
             }
         )
     )
-    assert score.split_trims(tmp_path, None)["test_seen"] == (0, 0)
+    assert score_labels.split_trims(tmp_path, None)["test_seen"] == (0, 0)
 
 
 def test_score_dataset_writes_table_and_plots(dataset: Path, tmp_path: Path) -> None:
@@ -174,7 +174,7 @@ def test_score_dataset_writes_table_and_plots(dataset: Path, tmp_path: Path) -> 
     assert report.files["bars"].read_bytes()[:4] == b"\x89PNG"
     rows = list(csv.reader(io.StringIO(report.files["csv"].read_text())))
     assert rows[0][0] == "model"
-    assert rows[0][1:] == list(score.TABLE_COLUMNS)
+    assert rows[0][1:] == list(score_table.TABLE_COLUMNS)
     assert rows[2][0] == "dVRK estimate"
     doc = json.loads(report.files["json"].read_text())
     assert doc["trims_applied_at_curation"]["test_seen"] == [20, 5]

@@ -18,7 +18,8 @@ from estimators.runs import (
     make_dataset,
     predict,
 )
-from estimators.train import _loader, train
+from estimators.train import train
+from estimators.train_setup import make_loader
 from schemas.files import sha256_file
 
 
@@ -134,7 +135,7 @@ def test_training_batches_mix_the_clips_of_the_split(
     # Batches of one clip train BatchNorm on that clip's statistics alone.
     cfg = _config(tiny_dataset, tmp_path / kind, kind, batch_size=32)
     ds = make_dataset(cfg.model, tiny_dataset, "train", ablate=None, normalisation=None)
-    loader, _ = _loader(ds, cfg, True, torch.device("cpu"))
+    loader, _ = make_loader(ds, cfg, True, torch.device("cpu"))
     clips = {str(c) for c in next(iter(loader))["clip"]}
     assert clips == set(ds.rows.clip)
     assert len(clips) == 3

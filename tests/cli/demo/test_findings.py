@@ -164,11 +164,11 @@ def test_study_findings_are_the_seven_in_order() -> None:
 
 
 def test_row_names_are_the_labels_acq_score_writes() -> None:
-    from estimators import score
+    from estimators import score, score_table
 
     assert fd.PHYSICS == score.PHYSICS_LABEL
     assert [score._KIND_LABELS[k] for k in ("s", "v", "vs", "rnn")] == [fd.S, fd.V, fd.VS, fd.RNN]
     assert {fd.S_NO_KINEMATICS, fd.S_NO_FORCE} == {
         f"S ({v})" for v in score._ABLATION_LABELS.values()
     }
-    assert {fd.MEAN, fd.UNSEEN_MATERIAL, fd.UNSEEN_TOOL} <= set(score.TABLE_COLUMNS)
+    assert {fd.MEAN, fd.UNSEEN_MATERIAL, fd.UNSEEN_TOOL} <= set(score_table.TABLE_COLUMNS)
