@@ -8,7 +8,6 @@ and the image carry the label. ``qw`` is constant (std 0) to exercise the std gu
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ from schemas.dataset import (
     SplitSummary,
 )
 from schemas.features import N_STATE, SLICES, STATE_FEATURES
+from schemas.files import sha256_file
 from schemas.manifest import Split
 
 FPS = 30.0
@@ -42,8 +42,6 @@ DEFAULT_SPLITS: dict[Split, list[list[str]]] = {
 
 #: Force → joint effort map shared by every clip (so the state predicts the force).
 _EFFORT_MIX = np.random.default_rng(12345).normal(0.0, 1.0, (7, 3))
-
-IMAGE_STRUCT = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
 
 
 @dataclass(frozen=True)
@@ -110,28 +108,8 @@ def clip_rows(name: str, spec: TinySpec, seed: int) -> dict[str, list[object]]:
     }
 
 
-def rows_schema() -> pa.Schema:
-    """The shard schema of ROW_COLUMNS."""
-    return pa.schema(
-        [
-            ("clip", pa.string()),
-            ("condition", pa.string()),
-            ("configuration", pa.string()),
-            ("material", pa.string()),
-            ("tool", pa.string()),
-            ("frame_index", pa.int32()),
-            ("timestamp", pa.float64()),
-            ("image", IMAGE_STRUCT),
-            ("state", pa.list_(pa.float32(), N_STATE)),
-            ("force", pa.list_(pa.float32(), 3)),
-            ("torque", pa.list_(pa.float32(), 3)),
-            ("jacobian", pa.list_(pa.float32(), 36)),
-            ("flags", pa.int32()),
-        ]
-    )
-
-
-def _stats(x: np.ndarray) -> FeatureStats:
+def feature_stats(x: np.ndarray) -> FeatureStats:
+    """Statistics of ``x`` (n, k) per column, as curation writes them (population std)."""
     x = x.astype(np.float64)
     mean = x.mean(axis=0)
     m2 = ((x - mean) ** 2).sum(axis=0)
@@ -143,10 +121,6 @@ def _stats(x: np.ndarray) -> FeatureStats:
         max=x.max(axis=0).tolist(),
         m2=m2.tolist(),
     )
-
-
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def make_tiny_dataset(
@@ -194,7 +168,7 @@ def make_tiny_dataset(
                     path=rel,
                     split=split,
                     rows=table.num_rows,
-                    sha256=_sha(path),
+                    sha256=sha256_file(path),
                     size_bytes=path.stat().st_size,
                     clips=list(clips),
                 )
@@ -212,9 +186,9 @@ def make_tiny_dataset(
         splits=summaries,
         shards=shards,
         stats={
-            "state": _stats(np.concatenate(train_state)),
-            "force": _stats(np.concatenate(train_force)),
-            "torque": _stats(np.concatenate(train_torque)),
+            "state": feature_stats(np.concatenate(train_state)),
+            "force": feature_stats(np.concatenate(train_force)),
+            "torque": feature_stats(np.concatenate(train_torque)),
         },
         sources=sources,
         parameters=CurationParameters(size=spec.image_px),

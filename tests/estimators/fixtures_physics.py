@@ -7,7 +7,6 @@ body-frame tip force, so a fit can be checked against the truth.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,18 +17,20 @@ import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from dataset.shards import shard_schema
 from estimators import kinematics, physics
 from schemas.conditions import ClipName
 from schemas.dataset import (
     CurationParameters,
     DatasetInfo,
-    FeatureStats,
     ShardInfo,
     SourceInfo,
     SplitSummary,
 )
 from schemas.features import SLICES
+from schemas.files import sha256_file
 from schemas.manifest import Split
+from tests.estimators.fixtures_frames import feature_stats
 
 F64 = npt.NDArray[np.float64]
 
@@ -131,24 +132,8 @@ def _png(rng: np.random.Generator, size: int) -> bytes:
 def rows_table(clips: Sequence[ClipRows], image_size: int = 0, seed: int = 0) -> pa.Table:
     """A table with ``ROW_COLUMNS`` from synthetic clips (images: random PNGs, or empty)."""
     rng = np.random.default_rng(seed)
-    cols: dict[str, list[object]] = {
-        k: []
-        for k in (
-            "clip",
-            "condition",
-            "configuration",
-            "material",
-            "tool",
-            "frame_index",
-            "timestamp",
-            "image",
-            "state",
-            "force",
-            "torque",
-            "jacobian",
-            "flags",
-        )
-    }
+    schema = shard_schema()
+    cols: dict[str, list[object]] = {k: [] for k in schema.names}
     for c in clips:
         parsed = ClipName.parse(c.name)
         n = len(c.timestamp)
@@ -167,36 +152,7 @@ def rows_table(clips: Sequence[ClipRows], image_size: int = 0, seed: int = 0) ->
             cols["torque"].append([0.0, 0.0, 0.0])
             cols["jacobian"].append(c.jacobian[i].astype(np.float32).tolist())
             cols["flags"].append(int(c.flags[i]))
-    schema = pa.schema(
-        [
-            ("clip", pa.string()),
-            ("condition", pa.string()),
-            ("configuration", pa.string()),
-            ("material", pa.string()),
-            ("tool", pa.string()),
-            ("frame_index", pa.int32()),
-            ("timestamp", pa.float64()),
-            ("image", pa.struct([("bytes", pa.binary()), ("path", pa.string())])),
-            ("state", pa.list_(pa.float32(), 54)),
-            ("force", pa.list_(pa.float32(), 3)),
-            ("torque", pa.list_(pa.float32(), 3)),
-            ("jacobian", pa.list_(pa.float32(), 36)),
-            ("flags", pa.int32()),
-        ]
-    )
     return pa.Table.from_pydict(cols, schema=schema)
-
-
-def _stats(values: F64) -> FeatureStats:
-    mean = values.mean(axis=0)
-    return FeatureStats(
-        count=int(values.shape[0]),
-        mean=mean.tolist(),
-        std=values.std(axis=0).tolist(),
-        min=values.min(axis=0).tolist(),
-        max=values.max(axis=0).tolist(),
-        m2=((values - mean) ** 2).sum(axis=0).tolist(),
-    )
 
 
 def write_dataset(
@@ -215,15 +171,14 @@ def write_dataset(
         path = d / "shard-00000.parquet"
         table = rows_table(clips, image_size, seed=i)
         pq.write_table(table, path)
-        data = path.read_bytes()
         names = [c.name for c in clips]
         shards.append(
             ShardInfo(
                 path=f"data/{split}/shard-00000.parquet",
                 split=Split(split),
                 rows=len(table),
-                sha256=hashlib.sha256(data).hexdigest(),
-                size_bytes=len(data),
+                sha256=sha256_file(path),
+                size_bytes=path.stat().st_size,
                 clips=names,
             )
         )
@@ -242,9 +197,9 @@ def write_dataset(
         )
     train = list(splits.get("train", next(iter(splits.values()))))
     stats = {
-        "state": _stats(np.concatenate([c.state for c in train])),
-        "force": _stats(np.concatenate([c.force_n for c in train])),
-        "torque": _stats(np.zeros((1, 3))),
+        "state": feature_stats(np.concatenate([c.state for c in train])),
+        "force": feature_stats(np.concatenate([c.force_n for c in train])),
+        "torque": feature_stats(np.zeros((1, 3))),
     }
     info = DatasetInfo(
         fps=FPS,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
@@ -13,27 +12,11 @@ from tests.estimators import fixtures_physics as fx
 runner = CliRunner()
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    params = fx.true_parameters(seed=5)
-    root = tmp_path_factory.mktemp("cli") / "ds"
-    return fx.write_dataset(
-        root,
-        {
-            "train": fx.clips_for(["C_M1_T1_00", "L2_M1_T1_00"], 120, params, 1),
-            "test_seen": fx.clips_for(["C_M1_T1_05"], 40, params, 2),
-            "test_unseen": fx.clips_for(["C_M1_T2_00"], 40, params, 3),
-        },
-        trims={"test_seen": (5, 2), "test_unseen": (5, 2)},
-        image_size=32,
-    )
-
-
-def test_score_prints_table_and_writes_files(dataset: Path, tmp_path: Path) -> None:
-    run = fx.make_run(dataset, tmp_path / "vs", "vs")
+def test_score_prints_table_and_writes_files(scoring_dataset: Path, tmp_path: Path) -> None:
+    run = fx.make_run(scoring_dataset, tmp_path / "vs", "vs")
     out = tmp_path / "scores"
     result = runner.invoke(
-        app, ["score", "--dataset", str(dataset), str(run), "--physics", "--out", str(out)]
+        app, ["score", "--dataset", str(scoring_dataset), str(run), "--physics", "--out", str(out)]
     )
     assert result.exit_code == 0, result.output
     for text in ("V+S", "physics", "dVRK estimate", "unseen tool", "Mean"):
