@@ -34,6 +34,7 @@ import numpy.typing as npt
 from scipy.signal import butter, sosfiltfilt
 
 from estimators.errors import EstimatorError
+from schemas.rotations import quaternion_to_matrix
 
 F64 = npt.NDArray[np.float64]
 
@@ -131,20 +132,6 @@ def joint_acceleration(qd: F64, time_s: F64, lowpass_hz: float, order: int) -> F
 
 # --------------------------------------------------------------------------------------------
 # Frames
-
-
-def quaternion_to_matrix(quat_xyzw: F64) -> F64:
-    """Rotation matrices (n, 3, 3) from unit quaternions (n, 4) in x y z w order."""
-    q = quat_xyzw / np.linalg.norm(quat_xyzw, axis=1, keepdims=True)
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
 
 
 def body_to_base(force_body_n: F64, quat_xyzw: F64) -> F64:

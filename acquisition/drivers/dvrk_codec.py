@@ -42,8 +42,8 @@ decided by device time only, never by equal values.
 
 The codec works on bytes and knows no socket: the driver (``acquisition.drivers.dvrk``) feeds
 it what it receives, and tests and benchmarks feed it datagrams directly. The fake
-(``acquisition.fakes.dvrk``) writes its poses with ``quaternion_to_rotation``, the inverse of
-what the parser reads.
+(``acquisition.fakes.dvrk``) writes its poses with ``schemas.rotations.quaternion_to_matrix``,
+the inverse of what the parser reads.
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ import numpy as np
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
 from schemas.messages import JointState, Message, PoseSample, TwistSample, WrenchSample
+from schemas.rotations import matrix_to_quaternion_one
 
 log = logging.getLogger(__name__)
 
@@ -142,43 +143,6 @@ def _names(value: Any, n: int, default: Sequence[str]) -> list[str]:
     return [f"joint_{i}" for i in range(n)]
 
 
-def rotation_to_quaternion(r: Sequence[Sequence[float]]) -> list[float]:
-    """A 3×3 rotation matrix (row-major nested lists) as a unit quaternion ``[x, y, z, w]``.
-
-    Shepperd's method: pick the largest of w, x, y, z to divide by, so it is stable for every
-    rotation, including half-turns. The sign is chosen so that ``w ≥ 0``.
-    """
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r
-    trace = m00 + m11 + m22
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 1e-300))
-        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 1e-300))
-        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 1e-300))
-        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    sign = -1.0 if w < 0.0 else 1.0
-    return [sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm]
-
-
-def quaternion_to_rotation(q: Sequence[float]) -> list[list[float]]:
-    """A quaternion ``[x, y, z, w]`` as a row-major 3×3 rotation matrix (normalised first)."""
-    x, y, z, w = q
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-
-
 def _rotation(value: Any) -> list[list[float]]:
     if not isinstance(value, list) or len(value) != 3:
         raise PayloadError("Position.Rotation: expected 3 rows")
@@ -229,7 +193,7 @@ def _pose(payload: Any) -> PoseSample:
     return PoseSample(
         device_time_s=_timestamp(payload),
         position_m=translation,
-        orientation_xyzw=rotation_to_quaternion(rotation),
+        orientation_xyzw=matrix_to_quaternion_one(rotation),
         reference_frame=reference if isinstance(reference, str) else "",
         moving_frame=moving if isinstance(moving, str) else "",
         valid=_valid(payload),

@@ -27,10 +27,10 @@ from typing import Any, Self
 
 import numpy as np
 
-from acquisition.drivers.dvrk_codec import quaternion_to_rotation
 from acquisition.fakes.base import DeviceFake
 from acquisition.fakes.faults import FaultInjector, FaultKind, FaultPlan
 from acquisition.sim.clip import PsmStream, SimulatedClip
+from schemas.rotations import quaternion_to_matrix
 from schemas.topics import JAW_JOINT_NAMES, PSM_JOINT_NAMES
 
 
@@ -81,7 +81,7 @@ def streamer_commands(
     """
     if version not in DVRK_VERSIONS:
         raise ValueError(f"dVRK version {version!r}: expected one of {', '.join(DVRK_VERSIONS)}")
-    rotation = quaternion_to_rotation(_list(psm.tip_orientation_xyzw[i]))
+    rotation = quaternion_to_matrix(psm.tip_orientation_xyzw[i : i + 1])[0].tolist()
     translation = _list(psm.tip_position_m[i])
     wrench = _list(psm.wrench_estimate[i])
     linear, angular = _list(psm.twist_linear_mps[i]), _list(psm.twist_angular_radps[i])

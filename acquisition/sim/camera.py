@@ -32,8 +32,8 @@ from acquisition.sim.errors import SimulationError
 from acquisition.sim.render_stage import static_scene
 from acquisition.sim.render_tissue import Deformation, render_deformation
 from acquisition.sim.render_tool import buried_pieces, draw_shadow, draw_tool, tool_pose
-from acquisition.sim.render_view import rotation_to_quaternion_xyzw
 from schemas.conditions import Configuration, Material, Tool
+from schemas.rotations import matrix_to_quaternion_one
 from schemas.session import CropBox, Pose
 
 F64 = npt.NDArray[np.float64]
@@ -116,7 +116,7 @@ class SimCamera:
         self.focal_px = float(self.view.focal_px)
         self.pose = Pose(
             position_m=[float(v) for v in self.view.position_m],
-            orientation_xyzw=rotation_to_quaternion_xyzw(self.view.rotation),
+            orientation_xyzw=matrix_to_quaternion_one(self.view.rotation.tolist()),
         )
         self.crop_box = tissue_crop_box(self.view)
         scale = image_scale(self.width, self.height)

@@ -35,6 +35,7 @@ from acquisition.sim.operator import OperatorPlan, plan_operator
 from acquisition.sim.rig import RigLayout, rig_layout
 from acquisition.sim.seeding import rng_for, stream_key
 from schemas.conditions import ClipName
+from schemas.rotations import matrix_to_quaternion
 from schemas.session import RigGeometry, SimulationTruth
 
 F64 = npt.NDArray[np.float64]
@@ -360,7 +361,7 @@ def _psm_stream(
         jaw_setpoint_velocity=np.interp(t, grid, jawd_sp),
         jaw_setpoint_effort=jaw_tau_sp,
         tip_position_m=frames[6][3].copy(),
-        tip_orientation_xyzw=kin_mod.rotation_to_quaternion_xyzw(tip_rot),
+        tip_orientation_xyzw=matrix_to_quaternion(tip_rot),
         twist_linear_mps=twist[:, :3].copy(),
         twist_angular_radps=twist[:, 3:].copy(),
         wrench_estimate=dyn_mod.wrench_estimate(jac, tau_m, g_model),

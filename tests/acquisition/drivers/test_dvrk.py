@@ -20,8 +20,6 @@ from acquisition.drivers.dvrk import DvrkDriver
 from acquisition.drivers.dvrk_codec import (
     StreamerParser,
     parse_payload,
-    quaternion_to_rotation,
-    rotation_to_quaternion,
 )
 from acquisition.errors import AcquisitionError, DeviceConnectionError
 from acquisition.fakes.dvrk import DvrkFake
@@ -59,31 +57,6 @@ def clip() -> SimulatedClip:
     return simulate_clip(
         ClipName.parse("C_M1_T1_01"), seed=3, clip_seconds=2.0, image_size=(32, 18)
     )
-
-
-# -- rotation -------------------------------------------------------------------------------------
-@given(
-    st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
-        lambda q: sum(v * v for v in q) > 0.01
-    )
-)
-def test_rotation_quaternion_round_trip(q: list[float]) -> None:
-    r = quaternion_to_rotation(q)
-    back = rotation_to_quaternion(r)
-    n = math.sqrt(sum(v * v for v in q))
-    expected = [v / n for v in q]
-    if expected[3] < 0:
-        expected = [-v for v in expected]
-    assert back[3] >= 0
-    # q and -q are the same rotation; w = 0 leaves the sign free
-    assert np.allclose(back, expected, atol=1e-6) or np.allclose(
-        back, [-v for v in expected], atol=1e-6
-    )
-
-
-def test_half_turn_quaternion_is_stable() -> None:
-    q = rotation_to_quaternion([[-1, 0, 0], [0, -1, 0], [0, 0, 1]])
-    assert np.allclose(np.abs(q), [0, 0, 1, 0], atol=1e-12)
 
 
 # -- payload layouts ------------------------------------------------------------------------------

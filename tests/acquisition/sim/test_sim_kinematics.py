@@ -12,10 +12,10 @@ from acquisition.kinematics import (
     body_jacobian,
     forward,
     inverse_position,
-    rotation_to_quaternion_xyzw,
     tool_kinematics,
 )
 from schemas.conditions import Tool
+from schemas.rotations import matrix_to_quaternion
 
 
 def _random_joints(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -93,7 +93,7 @@ def test_inverse_position_rejects_unreachable_targets() -> None:
 def test_quaternion_matches_rotation() -> None:
     kin = tool_kinematics(Tool.T1)
     rot = forward(kin, _random_joints(np.random.default_rng(3), 40))[:, :3, :3]
-    quat = rotation_to_quaternion_xyzw(rot)
+    quat = matrix_to_quaternion(rot)
     np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-12)
     assert np.all(quat[:, 3] >= 0.0)
     x, y, z, w = quat.T
