@@ -67,6 +67,25 @@ class RigGeometry(_Model):
     stage_drop_m: float = Field(ge=0.0, description="How far the stage is lowered from C, m.")
     tissue_crop_box: CropBox = Field(description="The tissue's box in the camera image, pixels.")
 
+    @classmethod
+    def placeholder(cls, width: int, height: int, focal_px: float | None = None) -> RigGeometry:
+        """The geometry of a rig that gives none (a real rig not yet measured, an imported bag):
+        a 300×300 tissue box (scaled from the study's 960×540) centred in the image, the camera
+        0.2 m above the stage looking straight down. Configure the measured one, or crop with
+        ``acq curate --crop``."""
+        side = max(1, min(round(300 * width / 960), width, height))
+        return cls(
+            camera_pose=Pose(position_m=[0.0, 0.0, 0.2], orientation_xyzw=[1.0, 0.0, 0.0, 0.0]),
+            camera_focal_px=focal_px,
+            image_width=width,
+            image_height=height,
+            robot_base_offset_m=[0.0, 0.0, 0.0],
+            stage_drop_m=0.0,
+            tissue_crop_box=CropBox(
+                x=(width - side) // 2, y=(height - side) // 2, width=side, height=side
+            ),
+        )
+
     @model_validator(mode="after")
     def _crop_inside(self) -> RigGeometry:
         if not self.tissue_crop_box.fits(self.image_width, self.image_height):

@@ -26,7 +26,7 @@ from acquisition.importers.profiles import Resolution, resolve
 from acquisition.importers.session_io import SessionSink, session_out_pipelined, software_version
 from schemas import topics as tp
 from schemas.conditions import ClipName
-from schemas.session import CropBox, DeviceInfo, Pose, RigGeometry, SessionInfo
+from schemas.session import DeviceInfo, RigGeometry, SessionInfo
 from sessions.errors import SessionExistsError
 
 #: ``custom_data`` key of a ROS 2 bag exported by forcekit: the original session info (JSON).
@@ -88,23 +88,6 @@ def clip_from_name(name: str) -> ClipName:
     return ClipName.parse(f"{m.group(1)}_{m.group(2)}_{m.group(3)}_{int(m.group(4)):02d}")
 
 
-def placeholder_geometry(width: int, height: int) -> RigGeometry:
-    """Rig geometry for a bag that carries none: a 300×300 tissue box (scaled from 960×540)
-    centred in the image, camera 0.2 m above the stage. Curators override the crop with
-    ``acq curate --crop``."""
-    side = max(1, min(round(300 * width / 960), width, height))
-    return RigGeometry(
-        camera_pose=Pose(position_m=[0.0, 0.0, 0.2], orientation_xyzw=[1.0, 0.0, 0.0, 0.0]),
-        image_width=width,
-        image_height=height,
-        robot_base_offset_m=[0.0, 0.0, 0.0],
-        stage_drop_m=0.0,
-        tissue_crop_box=CropBox(
-            x=(width - side) // 2, y=(height - side) // 2, width=side, height=side
-        ),
-    )
-
-
 def _image_size(data: bytes, where: str) -> tuple[int, int]:
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -132,7 +115,7 @@ def _session_info(
         clip=clip,
         notes=f"imported from {src.path.name} (profile {res.profile}, arm {res.arm})",
         start_time_ns=max(0, src.start_time_ns()),
-        rig=placeholder_geometry(*size),
+        rig=RigGeometry.placeholder(*size),
         devices={
             "force_sensor": DeviceInfo(
                 driver="rosbag", address=force_topic, model=src.types[force_topic]

@@ -14,7 +14,7 @@ from acquisition.clock import HostClock
 from acquisition.drivers.base import AnyDriver, driver_class
 from schemas.conditions import ClipName
 from schemas.rig import RigConfig
-from schemas.session import CropBox, Pose, RigGeometry, SimulationTruth
+from schemas.session import RigGeometry, SimulationTruth
 from sessions.errors import SessionExistsError
 from sessions.files import partial_path
 
@@ -58,22 +58,11 @@ def device_latencies(rig: RigConfig, truth: SimulationTruth | None) -> dict[str,
 
 
 def default_geometry(rig: RigConfig) -> RigGeometry:
-    """Rig geometry of a real rig when none is configured: the study's camera at 960×540
-    scaled to the camera's size, a 300×300 tissue box (scaled) centred in the image, the camera
-    0.2 m above the stage looking straight down. A placeholder: measure and configure it."""
+    """Rig geometry of a real rig when none is configured: ``RigGeometry.placeholder`` at the
+    camera's size, with the study's 800 px focal length at 960×540 scaled to it. A
+    placeholder: measure and configure it."""
     width, height = rig.camera.width, rig.camera.height
-    side = max(1, min(round(300 * width / 960), width, height))
-    return RigGeometry(
-        camera_pose=Pose(position_m=[0.0, 0.0, 0.2], orientation_xyzw=[1.0, 0.0, 0.0, 0.0]),
-        camera_focal_px=800.0 * width / 960,
-        image_width=width,
-        image_height=height,
-        robot_base_offset_m=[0.0, 0.0, 0.0],
-        stage_drop_m=0.0,
-        tissue_crop_box=CropBox(
-            x=(width - side) // 2, y=(height - side) // 2, width=side, height=side
-        ),
-    )
+    return RigGeometry.placeholder(width, height, focal_px=800.0 * width / 960)
 
 
 def media_type(name: str) -> str:

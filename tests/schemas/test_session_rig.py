@@ -115,3 +115,14 @@ def test_missing_section_and_bad_toml(tmp_path: Path) -> None:
         load_rig_config(path)
     with pytest.raises(RigConfigError, match="cannot read"):
         load_rig_config(tmp_path / "absent.toml")
+
+
+@pytest.mark.parametrize(("width", "height"), [(960, 540), (320, 180), (64, 36), (200, 600)])
+def test_placeholder_geometry_centres_a_scaled_tissue_box(width: int, height: int) -> None:
+    geometry = RigGeometry.placeholder(width, height)
+    box = geometry.tissue_crop_box
+    assert box.width == box.height == max(1, min(round(300 * width / 960), width, height))
+    assert abs((box.x + box.width / 2) - width / 2) <= 1
+    assert abs((box.y + box.height / 2) - height / 2) <= 1
+    assert geometry.camera_focal_px is None
+    assert RigGeometry.placeholder(width, height, focal_px=5.0).camera_focal_px == 5.0
