@@ -41,9 +41,9 @@ from dataset.errors import DatasetError
 from dataset.shards import iter_split_batches, split_shard_paths
 from estimators.errors import DataError
 from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD
+from estimators.info import load_info
 from estimators.shard_images import ShardImages, decode_bgr
-from schemas.dataset import INFO_FILE, DatasetInfo, load_dataset_info
-from schemas.errors import SchemaError
+from schemas.dataset import INFO_FILE, DatasetInfo
 from schemas.features import ABLATION_INDICES, N_STATE, Ablation
 from schemas.manifest import Split
 
@@ -272,14 +272,6 @@ def read_split_rows(root: Path, split: Split | str) -> SplitRows:
         offset=where_all[:, 2],
         shard_paths=paths,
     )
-
-
-def load_info(root: Path) -> DatasetInfo:
-    """``root/info.json``, validated; a contract error becomes a :class:`DataError`."""
-    try:
-        return load_dataset_info(root / INFO_FILE)
-    except SchemaError as exc:
-        raise DataError(str(exc)) from exc
 
 
 def loader_worker_init(worker_id: int) -> None:

@@ -265,7 +265,7 @@ class ExportResult:
 
 
 def _default_split(root: Path) -> Split:
-    from estimators.data import load_info
+    from estimators.info import load_info
 
     info = load_info(root)
     for split in (Split.TEST_SEEN, Split.VAL, Split.TEST_UNSEEN, Split.TRAIN):

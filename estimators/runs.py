@@ -36,11 +36,11 @@ from estimators.data import (
     Normalisation,
     SequenceDataset,
     collate_samples,
-    load_info,
     loader_worker_init,
 )
 from estimators.errors import CheckpointError, RunDirError
 from estimators.imageinput import prepare_images
+from estimators.info import load_info
 from estimators.models import ModelConfig, ModelKind, build_model
 from estimators.samplers import ClipSampler
 from schemas.dataset import INFO_FILE

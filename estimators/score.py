@@ -21,8 +21,9 @@ import numpy.typing as npt
 from estimators import physics as phys
 from estimators import physics_run
 from estimators.errors import EstimatorError
+from estimators.info import load_info
 from estimators.physics import ForcePredictions
-from estimators.score_labels import Labels, curation_trims, dataset_info, load_test_labels
+from estimators.score_labels import Labels, curation_trims, load_test_labels
 from estimators.score_table import ModelScore, score_model, write_outputs
 from schemas.manifest import Split
 
@@ -153,8 +154,7 @@ def score_dataset(
             "runs": [str(r) for r in run_dirs],
             "trims_applied_by_score": {k: list(v) for k, v in trims.items()},
             "trims_applied_at_curation": {
-                k: list(v)
-                for k, v in curation_trims(dataset_root, dataset_info(dataset_root)).items()
+                k: list(v) for k, v in curation_trims(dataset_root, load_info(dataset_root)).items()
             },
             "dvrk_frame_matrix": frame.tolist(),
             "dvrk_frame_source": frame_source,

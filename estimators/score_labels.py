@@ -18,8 +18,9 @@ import numpy as np
 import numpy.typing as npt
 
 from estimators.errors import EstimatorError
+from estimators.info import load_info
 from estimators.physics import read_split
-from schemas.dataset import INFO_FILE, MANIFEST_FILE, DatasetInfo, load_dataset_info
+from schemas.dataset import MANIFEST_FILE, DatasetInfo
 from schemas.errors import SchemaError
 from schemas.manifest import Split, load_manifest
 
@@ -115,19 +116,11 @@ def concat_labels(parts: Sequence[Labels]) -> Labels:
     )
 
 
-def dataset_info(dataset_root: Path) -> DatasetInfo:
-    """``dataset_root/info.json``, validated; a contract error becomes an EstimatorError."""
-    try:
-        return load_dataset_info(dataset_root / INFO_FILE)
-    except SchemaError as exc:
-        raise EstimatorError(str(exc)) from exc
-
-
 def load_test_labels(
     dataset_root: Path, splits: Sequence[str] = TEST_SPLITS
 ) -> tuple[Labels, dict[str, tuple[int, int]]]:
     """Labels of the scored splits present in the dataset, and the trims used."""
-    info = dataset_info(dataset_root)
+    info = load_info(dataset_root)
     trims = split_trims(dataset_root, info)
     present = [
         s for s in splits if s in {k.value for k in info.splits} and info.shards_of(Split(s))

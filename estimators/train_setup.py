@@ -32,10 +32,10 @@ from estimators.data import (
     Normalisation,
     SequenceDataset,
     collate_samples,
-    load_info,
     loader_worker_init,
 )
 from estimators.errors import ModelConfigError, RunDirError
+from estimators.info import load_info
 from estimators.models import backbone_of, build_model
 from estimators.runs import (
     RunPaths,

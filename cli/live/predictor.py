@@ -18,8 +18,8 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from estimators.data import load_info
 from estimators.errors import EstimatorError
+from estimators.info import load_info
 from estimators.models import ModelKind
 from estimators.online import VsPredictor
 from estimators.online_rnn import RnnPredictor

@@ -232,7 +232,8 @@ def make_run(dataset_root: Path, run_dir: Path, kind: str, seed: int = 0) -> Pat
     import torch
 
     from estimators import runs
-    from estimators.data import Normalisation, load_info
+    from estimators.data import Normalisation
+    from estimators.info import load_info
     from estimators.models import ModelConfig, build_model
 
     torch.manual_seed(seed)
