@@ -122,23 +122,36 @@ def test_session_has_every_stream_and_one_estimate_per_estimated_frame(
     assert "latency p50" in output
 
 
+def _curated(
+    manifest: Path, out: Path, run: Path, cutoff_hz: float | None
+) -> tuple[dict[int, Any], dict[int, Any]]:
+    """Curate ``manifest`` into ``out`` and score ``run`` on it: (offline estimate, state) by
+    frame index."""
+    params = CurationParameters(size=IMAGE_PX, cutoff_hz=cutoff_hz)
+    curate_dataset(manifest, out, params)
+    scored = predict(load_run(run, device="cpu"), out, Split.TEST_SEEN)
+    rows = read_split_rows(out, Split.TEST_SEEN)
+    return (
+        {int(f): scored.force_n[i] for i, f in enumerate(scored.frame_index)},
+        {int(f): rows.state[i] for i, f in enumerate(rows.frame_index)},
+    )
+
+
 def test_offline_scoring_of_the_curated_session_gives_the_live_estimates(
     live_session: tuple[Path, str], tiny_run: Path, tmp_path: Path
 ) -> None:
     """The image path is the same (same frame + curated state → the offline estimate, to float
-    precision); what remains is the state's causal reading (no future samples, no zero-phase
-    filter, a running clock fit), bounded by what one frame (33 ms) of state misalignment
-    does to the offline estimates."""
+    precision). What remains is the state's causal reading: no future samples, no zero-phase
+    low-pass, a running clock fit of the samples so far. Against a curation without the
+    low-pass (``cutoff_hz`` above every stream's Nyquist frequency, so both read the same raw
+    samples), the live estimates differ by no more than reading that state one frame (33 ms)
+    off does, on a quiet machine and with ``stress-ng --cpu 2`` taking both cores."""
     path, _ = live_session
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     source = ManifestSource(clip=CLIP.name, path=path.name, sha256=digest)
     manifest = SplitManifest(sessions_root=str(path.parent), splits={Split.TEST_SEEN: [source]})
     (tmp_path / "manifest.json").write_text(manifest.model_dump_json())
-    curate_dataset(tmp_path / "manifest.json", tmp_path / "ds", CurationParameters(size=IMAGE_PX))
-    scored = predict(load_run(tiny_run, device="cpu"), tmp_path / "ds", Split.TEST_SEEN)
-    offline = {int(f): scored.force_n[i] for i, f in enumerate(scored.frame_index)}
-    rows = read_split_rows(tmp_path / "ds", Split.TEST_SEEN)
-    state = {int(f): rows.state[i] for i, f in enumerate(rows.frame_index)}
+    offline, state = _curated(tmp_path / "manifest.json", tmp_path / "ds", tiny_run, None)
 
     estimates = _estimates(path)
     live_est = {e.frame_index: np.asarray(e.force_n) for e in estimates}
@@ -158,8 +171,9 @@ def test_offline_scoring_of_the_curated_session_gives_the_live_estimates(
     same = [predictor.predict(frames[i], state[i]) - offline[i] for i in common]
     assert np.abs(same).max() < 1e-4
 
-    live_diff = np.array([live_est[i] - offline[i] for i in common])
-    shifted = np.array([predictor.predict(frames[i], state[i - 1]) - offline[i] for i in common])
+    raw, raw_state = _curated(tmp_path / "manifest.json", tmp_path / "raw", tiny_run, 1e6)
+    live_diff = np.array([live_est[i] - raw[i] for i in common])
+    shifted = np.array([predictor.predict(frames[i], raw_state[i - 1]) - raw[i] for i in common])
     live_rms = np.sqrt((live_diff**2).mean(axis=0))
     one_frame_rms = np.sqrt((shifted**2).mean(axis=0))
     assert np.all(live_rms <= one_frame_rms), (live_rms, one_frame_rms)
