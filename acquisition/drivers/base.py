@@ -108,9 +108,20 @@ class Driver(ABC, Generic[S_co]):
     def __init__(self, settings: S_co, clock: HostClock) -> None:
         self.settings: S_co = settings
         self.clock = clock
+        self.backlog = False
+        """Whether the last read stopped at its batch bound with input still waiting (a flood,
+        or a reader starved for a while): what the next read returns may have arrived before
+        this one began, though never before what this one returned (the socket keeps arrival
+        order). The recorder's reorder watermark relies on it."""
         self.counters = Counters()
         self._opened = False
         self._closed = False
+
+    def held_since_ns(self) -> int | None:
+        """Host time (UNIX ns) of the oldest input this driver has read but holds back (a
+        sequence jump awaiting confirmation), which a later read returns with that stamp; None
+        when it holds nothing. The recorder's floor for the stream never passes it."""
+        return None
 
     # -- lifecycle ---------------------------------------------------------------------------
     def open(self) -> None:

@@ -222,13 +222,16 @@ class DvrkDriver(Driver[DvrkSettings]):
         out: list[Sample | Frame] = []
         states: list[tuple[JointState, int]] = []
         received = rejected = dropped = 0
+        self.backlog = True  # unless the socket is found empty below
         for _ in range(1024):  # drain what is queued, bounded so a flood cannot starve stop
             try:
                 datagram, host_ns = receiver.recv(MAX_DATAGRAM_BYTES)
             except BlockingIOError:
+                self.backlog = False
                 break
             except OSError:
                 rejected += 1
+                self.backlog = False
                 break
             result = self.parser.parse(datagram)
             rejected += result.rejected

@@ -333,11 +333,20 @@ class NetFTDriver(Driver[NetFTSettings]):
             # ICMP port unreachable (connection refused/reset) while the device is away.
             return None
 
+    def held_since_ns(self) -> int | None:
+        """The oldest receive stamp of records a sequence tracker holds for a jump's verdict."""
+        stamps = [ns for _, ns in (*self._ft_track.held, *self._rdt_track.held)]
+        return min(stamps) if stamps else None
+
     def _recv(self, timeout_s: float) -> list[Sample | Frame]:
         out: list[Sample | Frame] = []
         end_s = time.monotonic() + max(0.0, timeout_s)
         datagrams = 0
-        while datagrams < MAX_DATAGRAMS_PER_READ:
+        self.backlog = False
+        while True:
+            if datagrams >= MAX_DATAGRAMS_PER_READ:
+                self.backlog = True  # stopped at the bound: more may be waiting
+                break
             now = time.monotonic()
             wait = 0.0 if out else min(end_s - now, self._silence_left_s(now))
             got = self._recv_datagram(wait)

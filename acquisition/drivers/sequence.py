@@ -133,6 +133,11 @@ class SequenceTracker(Generic[T]):
         """Records held while a jump awaits its verdict."""
         return len(self._line.held) if self._line is not None else 0
 
+    @property
+    def held(self) -> list[T]:
+        """The records held while a jump awaits its verdict, oldest first."""
+        return [item for item, _ in self._line.held] if self._line is not None else []
+
     def _advance(self, frm: float, to: float) -> float:
         """Signed advance ``frm → to``, wrapped into ``[−modulus/2, modulus/2)`` if counting."""
         d = to - frm

@@ -11,8 +11,12 @@ over each time) costs far more than parsing one: a reader of a socket-buffered d
 (``Driver.batch_wait_s`` > 0: Net F/T, dVRK) begins a read at most every ``batch_wait_s`` and
 drains whatever gathered meanwhile. After each read the stream's ``floor_ns`` moves to the host
 time at which that read began: nothing the reader delivers later can be older (the writer's
-reorder watermark). A driver whose read raises is logged once and retried; it never ends the
-other streams.
+reorder watermark). A read that stopped at its driver's batch bound with input still waiting
+(``Driver.backlog``: a reader starved for a while) moves it only to the newest stamp it
+delivered, since what waits arrived before the read began; and a floor never passes input the
+driver holds back (``Driver.held_since_ns``: records awaiting a sequence jump's verdict, which
+come out later with their own receive stamps). A driver whose read raises is logged once and
+retried; it never ends the other streams.
 """
 
 from __future__ import annotations
@@ -109,7 +113,34 @@ class Readers:
             got = bool(items)
             if items:
                 self._hand_over(stream, items)
-            stream.floor_ns = began_ns  # what is still to come arrived after this read began
+            stream.floor_ns = self.floor_after(
+                stream.floor_ns, began_ns, items, driver.backlog, driver.held_since_ns()
+            )
+
+    @staticmethod
+    def floor_after(
+        floor_ns: int | None,
+        began_ns: int,
+        items: Sequence[Sample | Frame],
+        backlog: bool,
+        held_since_ns: int | None,
+    ) -> int | None:
+        """A stream's floor after a read that began at ``began_ns``: that instant when the read
+        drained its input (what comes next arrived after it began), else only the newest stamp
+        it delivered (what still waits arrived after that one, not after the read began); and
+        never past the oldest input the driver holds back (``held_since_ns``)."""
+        floor: int | None
+        if not backlog:
+            floor = began_ns
+        else:
+            newest = max((x.host_time_ns for x in items), default=None)
+            if newest is None:
+                floor = floor_ns
+            else:
+                floor = newest if floor_ns is None else max(floor_ns, newest)
+        if held_since_ns is not None and (floor is None or held_since_ns < floor):
+            floor = held_since_ns
+        return floor
 
     def _hand_over(self, stream: Stream, items: list[Sample | Frame]) -> None:
         """One read's items to the ``received`` subscribers, its samples to the writer as one

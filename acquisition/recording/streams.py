@@ -69,8 +69,9 @@ class Stream:
     floor_ns: int | None = None
     """Host time (UNIX ns) below which this stream's reader can deliver nothing more: when its
     last finished read began (a driver stamps input when it reads it, or with its kernel
-    arrival time, and a read drains what arrived before it began). Read by the writer's
-    reorder watermark."""
+    arrival time, and a read drains what arrived before it began), or the newest stamp that
+    read delivered when it stopped with input still waiting (``Driver.backlog``). Read by the
+    writer's reorder watermark."""
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add_pending(self, n: int) -> None:

@@ -10,8 +10,12 @@ import time
 import pytest
 
 from acquisition.clock import HostClock
+from acquisition.drivers.base import Sample
 from acquisition.drivers.udp import StampedReceiver
+from acquisition.recording.readers import Readers
 from acquisition.reorder import InFlight, ReorderBuffer
+from schemas import topics
+from schemas.messages import WrenchSample
 
 MS = 1_000_000
 
@@ -125,3 +129,30 @@ def test_a_datagram_keeps_its_arrival_time_when_read_late() -> None:
         # stamp, or stamp a datagram when it is dequeued; the receiver then keeps read times.
         pytest.skip("this kernel attaches no arrival stamp to loopback datagrams")
     assert stamp <= sent_ns + 5 * MS  # loopback delivers within the send call
+
+
+def _sample(host_ns: int) -> Sample:
+    return Sample(
+        topics.FORCE,
+        WrenchSample(device_time_s=None, frame_id="sensor", force_n=[0, 0, 0], torque_nm=[0, 0, 0]),
+        host_ns,
+        0,
+    )
+
+
+def test_a_drained_read_moves_the_floor_to_when_it_began() -> None:
+    assert Readers.floor_after(5 * MS, 100 * MS, [_sample(90 * MS)], False, None) == 100 * MS
+    assert Readers.floor_after(None, 100 * MS, [], False, None) == 100 * MS
+
+
+def test_a_read_with_input_still_waiting_moves_the_floor_only_to_what_it_delivered() -> None:
+    items = [_sample(40 * MS), _sample(70 * MS), _sample(60 * MS)]
+    assert Readers.floor_after(5 * MS, 100 * MS, items, True, None) == 70 * MS
+    assert Readers.floor_after(80 * MS, 100 * MS, items, True, None) == 80 * MS  # never back
+    assert Readers.floor_after(5 * MS, 100 * MS, [], True, None) == 5 * MS
+
+
+def test_the_floor_never_passes_input_the_driver_holds_back() -> None:
+    assert Readers.floor_after(5 * MS, 100 * MS, [], False, 30 * MS) == 30 * MS
+    assert Readers.floor_after(None, 100 * MS, [_sample(70 * MS)], True, 50 * MS) == 50 * MS
+    assert Readers.floor_after(5 * MS, 100 * MS, [], False, 200 * MS) == 100 * MS

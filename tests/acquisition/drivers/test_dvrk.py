@@ -358,3 +358,43 @@ def test_driver_listening_port_taken_is_a_connection_error() -> None:
         driver = DvrkDriver(settings_for(port), HostClock(), open_timeout_s=0.2)
         with pytest.raises(DeviceConnectionError, match="cannot listen"):
             driver.open()
+
+
+def test_a_read_stopped_by_a_flood_says_input_is_still_waiting() -> None:
+    """A read drains at most its bound; the driver then says input still waits (the recorder's
+    floor must not move past what it has not read), and the next read that empties the socket
+    says it does not."""
+    port = free_udp_port()
+    stop = threading.Event()
+    t = [30.0]
+
+    def js() -> bytes:
+        t[0] += 0.005
+        return datagram("measured_js", {**JS, "Timestamp": round(t[0], 6)})
+
+    def send() -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            while not stop.is_set():
+                tx.sendto(js(), ("127.0.0.1", port))
+                time.sleep(0.005)
+
+    sender = threading.Thread(target=send)
+    sender.start()
+    try:
+        with DvrkDriver(settings_for(port), HostClock(), open_timeout_s=2.0) as driver:
+            stop.set()
+            sender.join()
+            while driver.read(0.05):  # empty the socket of what the sender left
+                pass
+            assert not driver.backlog
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+                for _ in range(1500):
+                    tx.sendto(js(), ("127.0.0.1", port))
+            first = [s for s in driver.read(0.5) if s.topic == topics.PSM_MEASURED_JS]
+            assert driver.backlog and len(first) == 1024
+            rest = [s for s in driver.read(0.5) if s.topic == topics.PSM_MEASURED_JS]
+            assert not driver.backlog and rest
+            assert min(s.host_time_ns for s in rest) >= max(s.host_time_ns for s in first)
+    finally:
+        stop.set()
+        sender.join()

@@ -34,9 +34,9 @@ def test_an_unconfirmed_jump_is_an_outlier_and_the_line_goes_on() -> None:
 def test_a_confirmed_jump_is_a_restart_and_no_record_of_it_is_lost() -> None:
     t = tracker()
     assert feed(t, [50, 51, 52, 1, 2]) == [50, 51, 52]
-    assert t.pending == 2
+    assert t.pending == 2 and t.held == [1, 2]  # the recorder's floor waits for these
     assert feed(t, [3, 4]) == [1, 2, 3, 4]
-    assert (t.stats.outliers, t.stats.restarts, t.pending) == (0, 1, 0)
+    assert (t.stats.outliers, t.stats.restarts, t.pending, t.held) == (0, 1, 0, [])
 
 
 def test_a_uint32_counter_wraps_without_a_jump() -> None:
@@ -103,9 +103,15 @@ def test_netft_a_device_restart_is_followed() -> None:
     d = driver(buffer_size=4)
     before = [s for r in genuine(40) for s in d.parse_datagram(r.pack(), 0)]
     restarted = [RdtRecord(i, 7 + i, 0, COUNTS) for i in range(1, 41)]  # both counters anew
+    assert d.held_since_ns() is None
+    first = d.parse_datagram(pack_datagram(restarted[:4]), 123)
+    assert first == [] and d.held_since_ns() == 123  # held for the verdict, stamped 123
     after = [
-        s for k in range(0, 40, 4) for s in d.parse_datagram(pack_datagram(restarted[k : k + 4]), 0)
+        s
+        for k in range(4, 40, 4)
+        for s in d.parse_datagram(pack_datagram(restarted[k : k + 4]), 200 + k)
     ]
+    assert d.held_since_ns() is None and after[0].host_time_ns == 123
     assert len(before) == 40 and len(after) == 40
     assert [s.sequence for s in after] == list(range(1, 41))
     assert d.sequence_restarts >= 1 and d.outliers == 0
