@@ -98,8 +98,14 @@ def test_records_ten_seconds_with_computed_jacobian_and_body_wrench(
         return
     wrenches = by_topic[topics.PSM_MEASURED_CF]
     wrench_times = {m["device_time_s"] for m in wrenches}
-    assert len(wrench_times) == len(wrenches) and wrench_times <= set(states)
-    # One per period; the session may end between a period's measured_js and its measured_cs.
+    assert len(wrench_times) == len(wrenches)
+    # One per period. Each period's measured_cs follows its measured_js, so the session's
+    # start may fall between the two (its first wrench without a state) and its end likewise
+    # (its last state without a wrench); nothing else may lack its pair.
+    unpaired = sorted(wrench_times - set(states))  # type: ignore[type-var]
+    assert set(unpaired) <= {min(wrench_times)}, (  # type: ignore[type-var]
+        f"{len(unpaired)} wrenches without a state: {unpaired[:6]}; first {sorted(states)[:3]}"  # type: ignore[type-var]
+    )
     missing = sorted(set(states) - wrench_times)  # type: ignore[type-var]
     last = sorted(states)[-3:]  # type: ignore[type-var]
     assert set(missing) <= {max(states)}, (  # type: ignore[type-var]
@@ -108,6 +114,8 @@ def test_records_ten_seconds_with_computed_jacobian_and_body_wrench(
     worst = 0.0
     for m in wrenches:
         assert m["frame_id"] == "body"
+        if m["device_time_s"] not in sample_of:
+            continue  # the start's unpaired wrench: no state to find its sample by
         expected = clip.psm.wrench_estimate[sample_of[m["device_time_s"]]]  # type: ignore[index]
         got = np.concatenate([m["force_n"], m["torque_nm"]])  # type: ignore[list-item]
         worst = max(worst, float(np.max(np.abs(got - expected))))
