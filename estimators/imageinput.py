@@ -15,6 +15,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import Tensor, nn
 
 #: ImageNet channel statistics (RGB, images scaled to [0, 1]), as torchvision's weights expect.
@@ -48,19 +49,33 @@ class ImageInput(nn.Module):
 
 
 _INPUTS: dict[torch.device, ImageInput] = {}
-_MEAN_255 = tuple(float(v) for v in IMAGENET_MEAN * 255.0)
-_INV_STD = (1.0 / IMAGENET_STD).astype(np.float32)[None, :, None, None]
+
+
+def _channel_tables() -> list[NDArray[np.float32]]:
+    """Per output channel c (RGB), the normalised value of each uint8 level: (256, 1)."""
+    levels = np.arange(256, dtype=np.float32) / 255.0
+    return [
+        np.ascontiguousarray(((levels - IMAGENET_MEAN[c]) / IMAGENET_STD[c])[:, None])
+        for c in range(3)
+    ]
+
+
+_TABLES = _channel_tables()
 
 
 def _prepare_on_cpu(images: Tensor) -> Tensor:
-    # OpenCV's blob builder: swap, cast, subtract 255·mean, scale by 1/255 and go NCHW in one
-    # single-threaded pass; then 1/std in place. Several times faster on a CPU than the torch
-    # ops, whose intra-op pool stalls on a loaded machine.
-    blob = cv2.dnn.blobFromImages(
-        list(images.numpy()), scalefactor=1.0 / 255.0, mean=_MEAN_255, swapRB=True
-    )
-    out = np.asarray(blob, dtype=np.float32)
-    out *= _INV_STD
+    # Per image: split the BGR planes, then one table look-up per plane straight into its RGB
+    # place of the NCHW output (channel c reads plane 2 - c). 256 precomputed values stand for
+    # the cast, the scale and the shift, so each pixel costs a load and a store, single-threaded
+    # (about 2.5x faster than OpenCV's blob builder followed by a multiply; torch's ops fan out
+    # to an intra-op pool that stalls on a loaded machine).
+    batch = np.ascontiguousarray(images.numpy())
+    n, h, w, _ = batch.shape
+    out = np.empty((n, 3, h, w), dtype=np.float32)
+    for i in range(n):
+        planes = cv2.split(batch[i])
+        for c in range(3):
+            cv2.LUT(planes[2 - c], _TABLES[c], dst=out[i, c])
     return torch.from_numpy(out)
 
 

@@ -218,7 +218,8 @@ def test_missing_shard_is_a_data_error(tiny_dataset: Path, tmp_path: Path) -> No
 
 
 def test_batch_normalisation_on_cpu_equals_the_graph_op() -> None:
-    """The CPU path (OpenCV's blob builder) and the in-graph module give the same batch."""
+    """The CPU path (per-channel table look-ups) and the in-graph module give the same batch,
+    for a contiguous batch and for a view of one."""
     from estimators.imageinput import ImageInput
 
     rng = np.random.default_rng(2)
@@ -230,3 +231,7 @@ def test_batch_normalisation_on_cpu_equals_the_graph_op() -> None:
     rgb = bgr.numpy()[..., ::-1].astype(np.float64) / 255.0
     direct = ((rgb - IMAGENET_MEAN) / IMAGENET_STD).transpose(0, 3, 1, 2)
     np.testing.assert_allclose(got.numpy(), direct, atol=1e-5)
+    view = bgr[:, 1:7, 2:5]
+    torch.testing.assert_close(
+        prepare_images(view, torch.device("cpu")), ImageInput()(view), atol=1e-5, rtol=1e-5
+    )
