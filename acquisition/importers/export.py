@@ -115,6 +115,17 @@ class BagLayout:
     """ROS 1 only: uncompressed chunk size (``rosbag record``'s default is 768 KiB)."""
 
 
+STUDY_LAYOUT = BagLayout(
+    layout="study",
+    storage="ros1",
+    arm="PSM2",
+    zero_stamps=frozenset({tp.FORCE}),
+    custom_session=False,
+)
+"""The study's bags: ROS 1, dVRK 1.7 names, arm PSM2, the force publisher's zero stamps, and
+nothing of forcekit's own (a bag as the study's rig recorded it)."""
+
+
 class MessageFactory:
     """Builds the standard ROS messages of one generation (ROS 1 or ROS 2) and serialises them."""
 

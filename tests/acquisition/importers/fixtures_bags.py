@@ -11,8 +11,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
 
-from acquisition.importers.export import BagLayout, export_session
-from schemas import topics as tp
+from acquisition.importers.export import STUDY_LAYOUT, export_session
 from sessions.arrays import SessionArrays
 from sessions.reader import SessionReader
 
@@ -21,21 +20,12 @@ FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "sessions"
 CLIP_A = FIXTURES / "C_M1_T1_02.mcap"
 CLIP_B = FIXTURES / "C_M1_T1_03.mcap"
 
-#: The study's layout: ROS 1, dVRK 1.7 names, arm PSM2, the force publisher's zero stamps.
-STUDY = BagLayout(
-    layout="study",
-    storage="ros1",
-    arm="PSM2",
-    zero_stamps=frozenset({tp.FORCE}),
-    custom_session=False,
-)
-
 
 def study_bag(session: Path, out: Path, **changes: object) -> Path:
     """A study-layout ROS 1 bag of ``session`` at ``out`` (``changes`` edit the layout)."""
     import dataclasses
 
-    return export_session(session, out, dataclasses.replace(STUDY, **changes))  # type: ignore[arg-type]
+    return export_session(session, out, dataclasses.replace(STUDY_LAYOUT, **changes))  # type: ignore[arg-type]
 
 
 def arrays(session: Path) -> SessionArrays:
