@@ -33,6 +33,7 @@ from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
 from schemas.session import SessionInfo, SimulationTruth
 from schemas.version import software_version
 from sessions.checksums import with_crc
+from sessions.chunk_out import ChunkOut, take_registered, write_chunk
 from sessions.errors import SessionExistsError, SessionWriteError
 from sessions.files import PROFILE, free_space, partial_path
 
@@ -85,6 +86,7 @@ class SessionWriter:
             compression=CHUNK_COMPRESSION[compression],
             enable_data_crcs=False,
         )
+        self._chunk = ChunkOut()
         self._chunk_bytes = 0
         self._chunk_image_bytes = 0
         self._writer.start(profile=PROFILE, library=f"forcekit {software_version()}")
@@ -122,6 +124,7 @@ class SessionWriter:
             else:
                 data = message_schema_bytes(schema_name)
                 sid = self._writer.register_schema(schema_name, "jsonschema", data)
+            take_registered(self._writer, self._chunk)
             self._schemas[schema_name] = sid
         return sid
 
@@ -133,6 +136,7 @@ class SessionWriter:
                 schema_name = topics.TOPIC_SPECS[topic].schema_name
             encoding = "protobuf" if schema_name == COMPRESSED_IMAGE_SCHEMA else "json"
             cid = self._writer.register_channel(topic, encoding, self._schema_id(schema_name))
+            take_registered(self._writer, self._chunk)
             self._channels[topic] = cid
         return cid
 
@@ -159,30 +163,25 @@ class SessionWriter:
         sequence: int = 0,
     ) -> None:
         """Write one encoded camera frame (``png`` or ``jpeg``) as foxglove.CompressedImage."""
-        msg = CompressedImage(frame_id=frame_id, data=data, format=image_format)
-        msg.timestamp.FromNanoseconds(log_time_ns)
-        cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
-        self._add(cid, msg.SerializeToString(), log_time_ns, sequence, image=True)
-
-    def _add(
-        self, channel_id: int, data: bytes, log_time_ns: int, sequence: int, image: bool = False
-    ) -> None:
         if self._closed:
             raise SessionWriteError(f"{self.partial}: the session writer is closed")
-        try:
-            self._writer.add_message(
-                channel_id=channel_id,
-                log_time=log_time_ns,
-                publish_time=log_time_ns,
-                data=data,
-                sequence=sequence & 0xFFFFFFFF,
-            )
-        except OSError as exc:
-            raise self._failed("writing", exc) from exc
+        head, tail = image_wrapping(frame_id, len(data), image_format, log_time_ns)
+        cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
+        self._chunk.add_message_parts(cid, sequence & 0xFFFFFFFF, log_time_ns, (head, data, tail))
+        self._counted(len(head) + len(data) + len(tail), log_time_ns, image=True)
+
+    def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:
+        if self._closed:
+            raise SessionWriteError(f"{self.partial}: the session writer is closed")
+        self._chunk.add_message(channel_id, sequence & 0xFFFFFFFF, log_time_ns, data)
+        self._counted(len(data), log_time_ns)
+
+    def _counted(self, size: int, log_time_ns: int, image: bool = False) -> None:
+        """Account for one message of ``size`` bytes; close the chunk when it is full."""
         self.messages_written += 1
-        self._chunk_bytes += len(data)
+        self._chunk_bytes += size
         if image:
-            self._chunk_image_bytes += len(data)
+            self._chunk_image_bytes += size
         if self._chunk_first_ns is None:
             self._chunk_first_ns = log_time_ns
         if (
@@ -204,8 +203,8 @@ class SessionWriter:
 
     def flush(self) -> None:
         """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``)."""
-        _set_chunk_compression(self._writer, self._chunk_compression())
         try:
+            self._chunk = write_chunk(self._writer, self._chunk, self._chunk_compression())
             self._writer.flush()  # type: ignore[no-untyped-call]
             if self._fsync:
                 os.fsync(self._stream.fileno())
@@ -278,7 +277,7 @@ class SessionWriter:
         self._closed = True
         failure: OSError | None = None
         try:
-            _set_chunk_compression(self._writer, self._chunk_compression())
+            self._chunk = write_chunk(self._writer, self._chunk, self._chunk_compression())
             self._writer.finish()  # type: ignore[no-untyped-call]
             self._stream.flush()
             if self._fsync:
@@ -315,16 +314,39 @@ class SessionWriter:
 
 _NEVER = 1 << 62
 """A chunk size the mcap library never reaches (``SessionWriter`` closes chunks itself)."""
-_COMPRESSION_ATTR = "_Writer__compression"
-"""Where ``mcap.writer.Writer`` (1.x) keeps the compression of the chunk it closes next; the
-library takes one compression per file, so the session writer sets it chunk by chunk."""
 
 
-def _set_chunk_compression(writer: Writer, compression: CompressionType) -> None:
-    """Compress the chunk ``writer`` closes next with ``compression``. On an mcap library that
-    keeps it elsewhere every chunk stays zstd (still a valid file, only slower to write)."""
-    if hasattr(writer, _COMPRESSION_ATTR):
-        setattr(writer, _COMPRESSION_ATTR, compression)
+def _varint(value: int) -> bytes:
+    """A protobuf base-128 varint of a non-negative ``value``."""
+    out = bytearray()
+    while value > 0x7F:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _field(tag: int, payload: bytes) -> bytes:
+    """A length-delimited protobuf field (omitted when empty, as proto3 writes it)."""
+    return bytes([tag]) + _varint(len(payload)) + payload if payload else b""
+
+
+def image_wrapping(
+    frame_id: str, data_size: int, image_format: str, log_time_ns: int
+) -> tuple[bytes, bytes]:
+    """The bytes before and after an image's ``data_size`` bytes of data in its
+    ``foxglove.CompressedImage`` message, as ``SerializeToString`` orders them (by field
+    number: timestamp 1, data 2, format 3, frame_id 4), so the frame is copied once, into the
+    chunk. A test checks them against the protobuf library."""
+    seconds, nanos = divmod(log_time_ns, 1_000_000_000)
+    stamp = (b"\x08" + _varint(seconds) if seconds else b"") + (
+        b"\x10" + _varint(nanos) if nanos else b""
+    )
+    head = b"\x0a" + _varint(len(stamp)) + stamp
+    if data_size:
+        head += b"\x12" + _varint(data_size)
+    tail = _field(0x1A, image_format.encode()) + _field(0x22, frame_id.encode())
+    return head, tail
 
 
 def session_metadata(info: SessionInfo) -> dict[str, str]:

@@ -1,0 +1,179 @@
+"""The session writer's chunks, built in a ``bytearray`` and handed to ``mcap.writer.Writer``.
+
+The MCAP library builds every Message record through a ``BytesIO`` and a handful of small
+``struct.pack`` calls, and keeps its message index as a list of tuples: several microseconds a
+message, the largest share of writing an imported session. ``ChunkOut`` packs each Message
+record with one ``struct`` call into a ``bytearray`` and keeps each channel's index entries in an
+``array``; ``write_chunk`` then writes the Chunk record and its Message Index records to the
+library writer's stream and gives the library the Chunk Index and statistics it would have
+kept, so its ``finish()`` writes the same summary. The bytes are the library's own (a test
+writes the same messages both ways and compares the files): record layouts per the MCAP
+specification, message indexes in the order each channel first appears in the chunk.
+
+Reaches into ``Writer``'s private (name-mangled) fields: its stream, statistics, chunk
+indexes and the chunk builder that ``register_schema`` / ``register_channel`` write into.
+"""
+
+from __future__ import annotations
+
+import struct
+import sys
+import zlib
+from array import array
+from typing import IO, Any
+
+import zstandard
+from mcap.opcode import Opcode
+from mcap.records import ChunkIndex
+from mcap.writer import CompressionType, Writer
+
+MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""A Message record up to its data: opcode (u8), record length (u64), channel id (u16),
+sequence (u32), log time ns (u64), publish time ns (u64)."""
+_MESSAGE_FIXED = 22
+"""Bytes of a Message record's body before its data."""
+CHUNK_HEAD = struct.Struct("<BQQQQI")
+"""A Chunk record up to its compression string: opcode (u8), record length (u64), message
+start and end time ns (u64 each), uncompressed size (u64), uncompressed CRC-32 (u32)."""
+MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
+"""A Message Index record up to its entries: opcode (u8), record length (u64), channel id
+(u16), entries' byte length (u32); then (log time ns u64, offset u64) per message."""
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+
+_COMPRESSION_NAME = {CompressionType.NONE: "", CompressionType.ZSTD: "zstd"}
+
+
+class ChunkOut:
+    """The chunk in progress: its records and each channel's message index."""
+
+    def __init__(self) -> None:
+        self.records = bytearray()
+        self.index: dict[int, array[int]] = {}
+        """Channel id → flat (log time ns, offset in ``records``) pairs, first-seen order."""
+        self.messages = 0
+        self.start_ns = 0
+        self.end_ns = 0
+
+    def add_record(self, record: bytes) -> None:
+        """A whole non-message record (a Schema or Channel) at the chunk's current end."""
+        self.records += record
+
+    def add_message(self, channel_id: int, sequence: int, log_time_ns: int, data: bytes) -> None:
+        """A Message record; ``publish_time`` is ``log_time_ns``, as the session writer sets it."""
+        records = self.records
+        entries = self.index.get(channel_id)
+        if entries is None:
+            entries = self.index[channel_id] = array("Q")
+        entries.append(log_time_ns)
+        entries.append(len(records))
+        records += MESSAGE_HEAD.pack(
+            Opcode.MESSAGE,
+            _MESSAGE_FIXED + len(data),
+            channel_id,
+            sequence,
+            log_time_ns,
+            log_time_ns,
+        )
+        records += data
+        self._time(log_time_ns)
+
+    def add_message_parts(
+        self, channel_id: int, sequence: int, log_time_ns: int, parts: tuple[bytes, ...]
+    ) -> None:
+        """A Message record whose data is ``parts`` joined (saves copying a large payload
+        into a joined ``bytes`` first)."""
+        records = self.records
+        entries = self.index.get(channel_id)
+        if entries is None:
+            entries = self.index[channel_id] = array("Q")
+        entries.append(log_time_ns)
+        entries.append(len(records))
+        size = sum(len(p) for p in parts)
+        records += MESSAGE_HEAD.pack(
+            Opcode.MESSAGE, _MESSAGE_FIXED + size, channel_id, sequence, log_time_ns, log_time_ns
+        )
+        for p in parts:
+            records += p
+        self._time(log_time_ns)
+
+    def _time(self, log_time_ns: int) -> None:
+        if self.messages == 0:
+            self.start_ns = self.end_ns = log_time_ns
+        elif log_time_ns < self.start_ns:
+            self.start_ns = log_time_ns
+        elif log_time_ns > self.end_ns:
+            self.end_ns = log_time_ns
+        self.messages += 1
+
+
+def take_registered(writer: Writer, chunk: ChunkOut) -> None:
+    """Move the Schema and Channel records that ``writer.register_*`` just put in the library's
+    own chunk builder into ``chunk`` (where the library would have kept them: before the next
+    message)."""
+    builder: Any = getattr(writer, "_Writer__chunk_builder")  # noqa: B009 (name-mangled)
+    if builder.count:
+        chunk.add_record(builder.end())
+
+
+def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -> ChunkOut:
+    """Write ``chunk`` (if it holds a message) and its message indexes to ``writer``'s stream as
+    the library's ``flush`` would; returns the next, empty chunk (or ``chunk`` itself, kept,
+    when it has no message: its records go out with the next one, as in the library).
+
+    Raises what the stream raises (``OSError`` on a full disk)."""
+    if chunk.messages == 0:
+        return chunk
+    w: Any = writer
+    stream: IO[bytes] = w._Writer__stream
+    stats = w._Writer__statistics
+    data = chunk.records
+    crc = zlib.crc32(data)
+    name = _COMPRESSION_NAME[compression]
+    stored: bytes | bytearray = zstandard.compress(data) if name else data
+    name_b = name.encode()
+    length = 8 + 8 + 8 + 4 + 4 + len(name_b) + 8 + len(stored)
+    head = (
+        CHUNK_HEAD.pack(Opcode.CHUNK, length, chunk.start_ns, chunk.end_ns, len(data), crc)
+        + _U32.pack(len(name_b))
+        + name_b
+        + _U64.pack(len(stored))
+    )
+    start = stream.tell()
+    stream.write(head)
+    stream.write(stored)
+    index_start = start + 9 + length
+    offsets: dict[int, int] = {}
+    parts: list[bytes] = []
+    pos = index_start
+    for cid, entries in chunk.index.items():
+        if sys.byteorder != "little":
+            entries.byteswap()
+        body = entries.tobytes()
+        offsets[cid] = pos
+        record = MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body))
+        parts.append(record + body)
+        pos += len(record) + len(body)
+        stats.channel_message_counts[cid] += len(entries) // 2
+    stream.write(b"".join(parts))
+    w._Writer__chunk_indices.append(
+        ChunkIndex(
+            message_start_time=chunk.start_ns,
+            message_end_time=chunk.end_ns,
+            chunk_start_offset=start,
+            chunk_length=9 + length,
+            message_index_offsets=offsets,
+            message_index_length=pos - index_start,
+            compression=name,
+            compressed_size=len(stored),
+            uncompressed_size=len(data),
+        )
+    )
+    if stats.message_count == 0:
+        stats.message_start_time = chunk.start_ns
+    else:
+        stats.message_start_time = min(stats.message_start_time, chunk.start_ns)
+    stats.message_end_time = max(stats.message_end_time, chunk.end_ns)
+    stats.message_count += chunk.messages
+    stats.chunk_count += 1
+    return ChunkOut()
