@@ -7,7 +7,9 @@ hands out ``(topic, receive time ns, message)`` in the bag's order, deserialised
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import struct
 from collections.abc import Collection, Iterator
 from pathlib import Path
 from types import TracebackType
@@ -19,7 +21,8 @@ from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
-from acquisition.importers import ros1_active
+from acquisition.importers import ros1_active, ros1_raw
+from acquisition.importers.conversion import FROM_MESSAGE
 from acquisition.importers.errors import NotABagError
 
 ACTIVE_SUFFIX = ".bag.active"
@@ -158,16 +161,74 @@ class BagSource:
             for conn, t, raw in reader.messages(connections=conns):
                 yield conn.topic, t, reader.deserialize(raw, conn.msgtype)
             return
-        deser = get_typestore(Stores.ROS1_NOETIC).deserialize_ros1  # standard types only
+        deser = _ros1_store().deserialize_ros1  # standard types only
         for c, t, raw in ros1_active.scan(self.path, ros1_active.ScanResult()):
             if c.topic in wanted:
                 yield c.topic, t, deser(raw, _normalise_type(c.msgtype))
+
+    def decoded(self, topics: Collection[str]) -> Iterator[tuple[str, int, Any]]:
+        """(topic as written, receive time ns, plain values) for ``topics``, bag order: the
+        values ``conversion.FROM_MESSAGE`` gives for the topic's type. ROS 1 messages of the
+        standard definitions are decoded from their bytes (``ros1_raw``), the rest deserialised.
+        Raises ``WrongTypeError`` for a message that does not decode."""
+        wanted = set(topics)
+        if self._reader is not None:
+            reader = self._reader
+            conns: list[Connection] = [c for c in reader.connections if c.topic in wanted]
+            if self.kind == "ros1" and len(reader.readers) == 1:
+                fast = {c.id: ros1_raw.DECODERS.get(c.msgtype) for c in conns if _standard(c)}
+                try:
+                    for conn, t, raw in ros1_raw.indexed_messages(reader.readers[0], conns):
+                        decode = fast.get(conn.id)
+                        if decode is None:
+                            msg = reader.deserialize(bytes(raw), conn.msgtype)
+                            yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
+                            continue
+                        try:
+                            values = decode(raw)
+                        except (struct.error, UnicodeDecodeError) as exc:
+                            raise ros1_raw.decode_error(
+                                f"{self.path}: topic {conn.topic}", conn.msgtype, exc
+                            ) from exc
+                        yield conn.topic, t, values
+                except ValueError as exc:
+                    raise NotABagError(f"{self.path}: {exc}") from exc
+                return
+            for conn, t, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
+            return
+        for c, t, raw in ros1_active.scan(self.path, ros1_active.ScanResult()):
+            if c.topic not in wanted:
+                continue
+            msgtype = _normalise_type(c.msgtype)
+            if ros1_raw.MD5.get(msgtype) == c.md5sum:
+                try:
+                    values = ros1_raw.DECODERS[msgtype](raw)
+                except (struct.error, UnicodeDecodeError) as exc:
+                    raise ros1_raw.decode_error(
+                        f"{self.path}: topic {c.topic}", msgtype, exc
+                    ) from exc
+                yield c.topic, t, values
+            else:
+                msg = _ros1_store().deserialize_ros1(raw, msgtype)
+                yield c.topic, t, FROM_MESSAGE[msgtype](msg)
 
     def first(self, topic: str) -> Any | None:
         """The first message of ``topic`` (or ``None``)."""
         for _t, _ns, msg in self.messages([topic]):
             return msg
         return None
+
+
+def _standard(conn: Connection) -> bool:
+    """Whether ``conn`` carries one of ``ros1_raw``'s types with its standard definition."""
+    return ros1_raw.MD5.get(conn.msgtype) == conn.digest
+
+
+@functools.cache
+def _ros1_store() -> Any:
+    return get_typestore(Stores.ROS1_NOETIC)
 
 
 def _normalise_type(msgtype: str) -> str:

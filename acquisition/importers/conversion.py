@@ -1,4 +1,5 @@
-"""ROS messages (as ``rosbags`` deserialises them) → contract-1 messages, as JSON bytes.
+"""ROS messages (their plain values: ``FROM_MESSAGE``, ``ros1_raw``) → contract-1 messages, as
+JSON bytes, written from templates (numbers as ``repr`` writes them, as ``json.dumps`` does).
 
 The rules (``docs/protocols.md``, "ROS recordings"):
 - ``header.stamp`` is the device's clock; a zero stamp means the device gave none, so
@@ -15,12 +16,15 @@ The rules (``docs/protocols.md``, "ROS recordings"):
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from acquisition.importers.errors import WrongTypeError
+from acquisition.importers.profiles import IMAGE, JOINTS, MATRIX, POSE, TWIST, WRENCH
 from acquisition.kinematics import ToolKinematics, body_jacobian, tool_kinematics
 from schemas import topics as tp
 from schemas.conditions import Tool
@@ -45,10 +49,6 @@ def _num(value: float | None) -> str:
     return "null" if value is None else repr(float(value))
 
 
-def _nums(values: list[float]) -> str:
-    return ",".join([repr(v) for v in values])
-
-
 def _finite(text: str, where: str) -> str:
     # repr of a finite float never holds an "n"; "nan" and "inf" do.
     if "n" in text:
@@ -64,14 +64,23 @@ def _dumps(obj: dict[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
-def wrench_json(msg: Any, frame_id: str, where: str = "wrench") -> bytes:
-    """A ``WrenchStamped`` → ``forcekit.WrenchSample`` (``frame_id`` 'sensor' or 'body')."""
-    w = msg.wrench
-    f, t = w.force, w.torque
-    values = _finite(_nums([f.x, f.y, f.z, t.x, t.y, t.z]), where).split(",")
+def _check(values: Any, where: str) -> str:
+    """``values`` (Python floats, or an array) as JSON numbers joined by commas; an error
+    naming ``where`` for NaN or inf."""
+    if isinstance(values, np.ndarray):
+        values = values.tolist()
+    return _finite(",".join(map(repr, values)), where)
+
+
+def wrench_json(
+    device_time_s: float | None, values: Any, frame_id: str, where: str = "wrench"
+) -> bytes:
+    """Force (N) and torque (N·m), six values → ``forcekit.WrenchSample`` (``frame_id``
+    'sensor' or 'body')."""
+    v = _check(values, where).split(",")
     return (
-        f'{{"frame_id":"{frame_id}","device_time_s":{_num(stamp_s(msg))},'
-        f'"force_n":[{",".join(values[:3])}],"torque_nm":[{",".join(values[3:])}]}}'
+        f'{{"frame_id":"{frame_id}","device_time_s":{_num(device_time_s)},'
+        f'"force_n":[{",".join(v[:3])}],"torque_nm":[{",".join(v[3:])}]}}'
     ).encode()
 
 
@@ -85,25 +94,30 @@ def _floats(values: Any) -> list[float]:
 _NAMES_JSON: dict[tuple[str, ...], str] = {}
 
 
-def joints_json(msg: Any, names: tuple[str, ...], where: str) -> bytes:
-    """A ``JointState`` → ``forcekit.JointState`` with the contract's names, by order.
+def joints_json(
+    device_time_s: float | None,
+    position: Any,
+    velocity: Any,
+    effort: Any,
+    names: tuple[str, ...],
+    where: str,
+) -> bytes:
+    """A joint state → ``forcekit.JointState`` with the contract's names, by order.
 
     ``names`` are the contract's joint names (six arm joints, or the jaw); a message with fewer
     positions is refused (``where`` names the bag and topic in the error).
     """
     n = len(names)
-    pos = _floats(msg.position)
-    if len(pos) < n:
-        raise WrongTypeError(f"{where}: a joint state with {len(pos)} positions; expected {n}")
-    p = _nums(pos[:n])
-    v = _nums(_floats(msg.velocity)[:n])
-    e = _nums(_floats(msg.effort)[:n])
-    _finite(p + v + e, where)
+    if len(position) < n:
+        raise WrongTypeError(f"{where}: a joint state with {len(position)} positions; expected {n}")
+    p = _check(position[:n], where)
+    v = _check(velocity[:n], where)
+    e = _check(effort[:n], where)
     body = f'"position":[{p}],"velocity":[{v}],"effort":[{e}]'
     names_json = _NAMES_JSON.get(names)
     if names_json is None:
         names_json = _NAMES_JSON.setdefault(names, json.dumps(list(names)))
-    return (f'{{"device_time_s":{_num(stamp_s(msg))},"name":{names_json},{body}}}').encode()
+    return (f'{{"device_time_s":{_num(device_time_s)},"name":{names_json},{body}}}').encode()
 
 
 def pose_parts(msg: Any) -> tuple[list[float], list[float]]:
@@ -112,17 +126,24 @@ def pose_parts(msg: Any) -> tuple[list[float], list[float]]:
     return _vec(p), [float(q.x), float(q.y), float(q.z), float(q.w)]
 
 
-def pose_json(msg: Any) -> bytes:
-    """A ``PoseStamped`` → ``forcekit.PoseSample``."""
-    pos, quat = pose_parts(msg)
-    return _dumps(
-        {
-            "device_time_s": stamp_s(msg),
-            "position_m": pos,
-            "orientation_xyzw": quat,
-            "reference_frame": str(msg.header.frame_id),
-        }
-    )
+_FRAME_JSON: dict[str, str] = {}
+
+
+def pose_json(
+    device_time_s: float | None,
+    position: Any,
+    orientation_xyzw: Any,
+    reference_frame: str,
+    where: str = "pose",
+) -> bytes:
+    """Position (m) and orientation of the tool tip, PSM base frame → ``forcekit.PoseSample``."""
+    frame = _FRAME_JSON.get(reference_frame)
+    if frame is None:
+        frame = _FRAME_JSON.setdefault(reference_frame, json.dumps(reference_frame))
+    return (
+        f'{{"device_time_s":{_num(device_time_s)},"position_m":[{_check(position, where)}],'
+        f'"orientation_xyzw":[{_check(orientation_xyzw, where)}],"reference_frame":{frame}}}'
+    ).encode()
 
 
 def quat_to_matrix(q_xyzw: list[float]) -> F64:
@@ -137,6 +158,38 @@ def quat_to_matrix(q_xyzw: list[float]) -> F64:
     )
 
 
+Rotation = tuple[float, float, float, float, float, float, float, float, float]
+
+
+def quat_rotation(q_xyzw: Any) -> Rotation:
+    """``quat_to_matrix`` in plain floats, row by row (no numpy: a few microseconds less a
+    pose, which adds up at 100 Hz)."""
+    x, y, z, w = q_xyzw
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return (
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - z * w),
+        2 * (x * z + y * w),
+        2 * (x * y + z * w),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - x * w),
+        2 * (x * z - y * w),
+        2 * (y * z + x * w),
+        1 - 2 * (x * x + y * y),
+    )
+
+
+def rotate_back(r: Rotation, v: Any) -> tuple[float, float, float]:
+    """``Rᵀ · v`` for ``r`` as ``quat_rotation`` gives it: a base-frame vector in the body."""
+    a, b, c = v
+    return (
+        r[0] * a + r[3] * b + r[6] * c,
+        r[1] * a + r[4] * b + r[7] * c,
+        r[2] * a + r[5] * b + r[8] * c,
+    )
+
+
 def twist_parts(msg: Any) -> tuple[F64, F64]:
     """A ``TwistStamped`` → (linear m/s, angular rad/s) as given."""
     t = msg.twist
@@ -144,29 +197,30 @@ def twist_parts(msg: Any) -> tuple[F64, F64]:
 
 
 def twist_json(
-    device_time_s: float | None, linear: F64, angular: F64, rotation: F64 | None = None
+    device_time_s: float | None,
+    linear: Any,
+    angular: Any,
+    rotation: Rotation | None = None,
+    where: str = "twist",
 ) -> bytes:
-    """``forcekit.TwistSample`` (body frame); ``rotation`` (base ← tip) turns a base-oriented
-    twist into the body twist (``Rᵀ · v``, ``Rᵀ · ω``)."""
+    """``forcekit.TwistSample`` (body frame, m/s and rad/s); ``rotation`` (base ← tip, as
+    ``quat_rotation`` gives it) turns a base-oriented twist into the body twist (``Rᵀ · v``,
+    ``Rᵀ · ω``)."""
     if rotation is not None:
-        linear = rotation.T @ linear
-        angular = rotation.T @ angular
-    return _dumps(
-        {
-            "device_time_s": device_time_s,
-            "linear_mps": [float(v) for v in linear],
-            "angular_radps": [float(v) for v in angular],
-        }
-    )
+        linear = rotate_back(rotation, linear)
+        angular = rotate_back(rotation, angular)
+    return (
+        f'{{"device_time_s":{_num(device_time_s)},"linear_mps":[{_check(linear, where)}],'
+        f'"angular_radps":[{_check(angular, where)}]}}'
+    ).encode()
 
 
-def jacobian_json(msg: Any, where: str) -> bytes:
-    """A ``Float64MultiArray`` of 36 values (row-major, whatever its layout says) →
+def jacobian_json(data: Any, where: str) -> bytes:
+    """36 values (row-major, whatever a ``Float64MultiArray``'s layout says) →
     ``forcekit.Jacobian``. The message has no header: no device clock."""
-    data = _floats(msg.data)
     if len(data) != 36:
         raise WrongTypeError(f"{where}: a Jacobian with {len(data)} values; expected 36 (6x6)")
-    return _dumps({"device_time_s": None, "rows": 6, "cols": 6, "data": data})
+    return (f'{{"device_time_s":null,"rows":6,"cols":6,"data":[{_check(data, where)}]}}').encode()
 
 
 def computed_jacobian_json(
@@ -215,4 +269,43 @@ JOINT_NAMES: dict[str, tuple[str, ...]] = {
     "setpoint_js": tp.PSM_JOINT_NAMES,
     "jaw_measured_js": tp.JAW_JOINT_NAMES,
     "jaw_setpoint_js": tp.JAW_JOINT_NAMES,
+}
+
+
+def _msg_wrench(msg: Any) -> tuple[float | None, list[float]]:
+    f, t = msg.wrench.force, msg.wrench.torque
+    return stamp_s(msg), [*_vec(f), *_vec(t)]
+
+
+def _msg_twist(msg: Any) -> tuple[float | None, list[float], list[float]]:
+    t = msg.twist
+    return stamp_s(msg), _vec(t.linear), _vec(t.angular)
+
+
+def _msg_pose(msg: Any) -> tuple[float | None, list[float], list[float], str]:
+    pos, quat = pose_parts(msg)
+    return stamp_s(msg), pos, quat, str(msg.header.frame_id)
+
+
+def _msg_joints(msg: Any) -> tuple[float | None, list[float], list[float], list[float]]:
+    return stamp_s(msg), _floats(msg.position), _floats(msg.velocity), _floats(msg.effort)
+
+
+def _msg_matrix(msg: Any) -> list[float]:
+    return _floats(msg.data)
+
+
+def _msg_image(msg: Any) -> tuple[float | None, str, Any]:
+    return stamp_s(msg), str(msg.format), msg.data
+
+
+#: Per message type: a deserialised message (as ``rosbags`` gives it) → the plain values the
+#: importer takes, the same as ``ros1_raw.DECODERS`` gives from the serialised bytes.
+FROM_MESSAGE: dict[str, Callable[[Any], Any]] = {
+    WRENCH: _msg_wrench,
+    TWIST: _msg_twist,
+    POSE: _msg_pose,
+    JOINTS: _msg_joints,
+    MATRIX: _msg_matrix,
+    IMAGE: _msg_image,
 }

@@ -137,78 +137,89 @@ class _Streams:
         self.res = res
         self.where = where
         self.kin = cv.kinematics_for(info.clip.tool) if "jacobian" not in res.topics else None
-        self.poses: deque[tuple[float, np.ndarray]] = deque(maxlen=POSE_RING)
-        self.pending: deque[tuple[float, int, float | None, np.ndarray, np.ndarray]] = deque()
+        self.poses: deque[tuple[float, cv.Rotation]] = deque(maxlen=POSE_RING)
+        self.pending: deque[tuple[float, int, float | None, Any, Any]] = deque()
         self.frames: Counter[str] = Counter()
         self.sizes: dict[str, tuple[int, int]] = {}
         self.counts: Counter[str] = Counter()
         self.no_clock: Counter[str] = Counter()
         self.first_ns: int | None = None
         self.last_ns = 0
+        self._where: dict[str, str] = {}
 
-    def _clock(self, role: str, msg: Any) -> float | None:
-        t = cv.stamp_s(msg)
-        if t is None:
+    def _clock(self, role: str, stamp: float | None) -> float | None:
+        if stamp is None:
             self.no_clock[role] += 1
-        return t
+        return stamp
 
-    def handle(self, role: str, t_ns: int, msg: Any) -> None:
-        """Write one message of ``role`` received at ``t_ns``."""
+    def handle(self, role: str, t_ns: int, v: Any) -> None:
+        """Write one message of ``role`` received at ``t_ns``; ``v`` holds its values as
+        ``conversion.FROM_MESSAGE`` gives them for the role's type."""
         self.counts[role] += 1
         if self.first_ns is None:
             self.first_ns = t_ns
         self.last_ns = max(self.last_ns, t_ns)
-        where = f"{self.where}: topic {self.res.topics[role]}"
+        where = self._where.get(role)
+        if where is None:
+            where = self._where[role] = f"{self.where}: topic {self.res.topics[role]}"
         if role == "force":
-            self._clock(role, msg)
-            self.w.write_json(tp.FORCE, cv.wrench_json(msg, "sensor", where), t_ns)
+            stamp, values = v
+            self._clock(role, stamp)
+            self.w.write_json(tp.FORCE, cv.wrench_json(stamp, values, "sensor", where), t_ns)
         elif role in _DIRECT:
-            self._clock(role, msg)
-            self.w.write_json(_DIRECT[role], cv.joints_json(msg, cv.JOINT_NAMES[role], where), t_ns)
+            stamp, pos, vel, eff = v
+            self._clock(role, stamp)
+            data = cv.joints_json(stamp, pos, vel, eff, cv.JOINT_NAMES[role], where)
+            self.w.write_json(_DIRECT[role], data, t_ns)
             if role == "measured_js" and self.kin is not None:
-                q = [float(v) for v in np.asarray(msg.position, dtype=np.float64)[:6]]
-                data = cv.computed_jacobian_json(self.kin, q, cv.stamp_s(msg))
+                q = [float(x) for x in pos[:6]]
+                data = cv.computed_jacobian_json(self.kin, q, stamp)
                 self.w.write_json(tp.PSM_JACOBIAN, data, t_ns)
         elif role == "measured_cp":
-            dt = self._clock(role, msg)
-            self.w.write_json(tp.PSM_MEASURED_CP, cv.pose_json(msg), t_ns)
-            _pos, quat = cv.pose_parts(msg)
+            stamp, pos, quat, frame = v
+            dt = self._clock(role, stamp)
+            self.w.write_json(
+                tp.PSM_MEASURED_CP, cv.pose_json(stamp, pos, quat, frame, where), t_ns
+            )
             instant = dt if dt is not None else t_ns * 1e-9
-            self.poses.append((instant, cv.quat_to_matrix(quat)))
+            self.poses.append((instant, cv.quat_rotation(quat)))
             self._resolve(instant)
         elif role == "body_twist":
-            lin, ang = cv.twist_parts(msg)
-            self.w.write_json(
-                tp.PSM_MEASURED_CV, cv.twist_json(self._clock(role, msg), lin, ang), t_ns
-            )
+            stamp, lin, ang = v
+            data = cv.twist_json(self._clock(role, stamp), lin, ang, where=where)
+            self.w.write_json(tp.PSM_MEASURED_CV, data, t_ns)
         elif role == "base_twist":
-            dt = self._clock(role, msg)
-            lin, ang = cv.twist_parts(msg)
+            stamp, lin, ang = v
+            dt = self._clock(role, stamp)
             instant = dt if dt is not None else t_ns * 1e-9
             self.pending.append((instant, t_ns, dt, lin, ang))
             latest = self.poses[-1][0] if self.poses else -np.inf
             self._resolve(latest)
         elif role == "wrench":
-            self._clock(role, msg)
-            self.w.write_json(tp.PSM_MEASURED_CF, cv.wrench_json(msg, "body", where), t_ns)
+            stamp, values = v
+            self._clock(role, stamp)
+            self.w.write_json(
+                tp.PSM_MEASURED_CF, cv.wrench_json(stamp, values, "body", where), t_ns
+            )
         elif role == "jacobian":
-            self.w.write_json(tp.PSM_JACOBIAN, cv.jacobian_json(msg, where), t_ns)
+            self.w.write_json(tp.PSM_JACOBIAN, cv.jacobian_json(v, where), t_ns)
         elif role in ("camera", "camera_right"):
-            self._frame(role, t_ns, msg, where)
+            self._frame(role, t_ns, v, where)
 
-    def _frame(self, role: str, t_ns: int, msg: Any, where: str) -> None:
+    def _frame(self, role: str, t_ns: int, v: Any, where: str) -> None:
         image_topic, info_topic, frame_id = (
             (tp.CAMERA_IMAGE, tp.CAMERA_FRAME_INFO, "camera_left")
             if role == "camera"
             else (tp.CAMERA_RIGHT_IMAGE, tp.CAMERA_RIGHT_FRAME_INFO, "camera_right")
         )
-        data = bytes(msg.data)  # kept as it is: no re-encoding
-        fmt = cv.image_format(data, str(msg.format), where)
+        stamp, declared, raw = v
+        data = bytes(raw)  # kept as it is: no re-encoding
+        fmt = cv.image_format(data, declared, where)
         if role not in self.sizes:
             self.sizes[role] = _image_size(data, where)
         index = self.frames[role]
         self.frames[role] += 1
-        dt = self._clock(role, msg)
+        dt = self._clock(role, stamp)
         self.w.write_image(image_topic, data, fmt, t_ns, frame_id=frame_id, sequence=index)
         info = cv.frame_info_json(index, dt, self.sizes[role], fmt)
         self.w.write_json(info_topic, info, t_ns, sequence=index)
@@ -225,7 +236,8 @@ class _Streams:
                     f"{self.res.topics['measured_cp']}; cannot rotate it into the body frame"
                 )
             rot = min(self.poses, key=lambda p: abs(p[0] - instant))[1]
-            self.w.write_json(tp.PSM_MEASURED_CV, cv.twist_json(dt, lin, ang, rot), t_ns)
+            data = cv.twist_json(dt, lin, ang, rot, self._where.get("base_twist", self.where))
+            self.w.write_json(tp.PSM_MEASURED_CV, data, t_ns)
 
     def finish(self) -> None:
         """Flush the twists still waiting."""
@@ -263,7 +275,7 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
             try:
                 sha_future = hasher.submit(sha256_bag, path)
                 streams = _Streams(w, res, info, str(path))
-                for topic, t_ns, msg in src.messages(by_topic):
+                for topic, t_ns, msg in src.decoded(by_topic):
                     try:
                         for role in by_topic[topic]:
                             streams.handle(role, t_ns, msg)
