@@ -44,60 +44,60 @@ _U64 = struct.Struct("<Q")
 _COMPRESSION_NAME = {CompressionType.NONE: "", CompressionType.ZSTD: "zstd"}
 
 
+#: Payloads of at least this many bytes are kept by reference, not copied into the chunk.
+BY_REFERENCE_BYTES = 64 * 1024
+
+
 class ChunkOut:
-    """The chunk in progress: its records and each channel's message index."""
+    """The chunk in progress: its records (small ones packed into ``bytearray`` segments, large
+    immutable payloads held as their own segments, uncopied) and each channel's message index.
+    """
 
     def __init__(self) -> None:
-        self.records = bytearray()
+        self.segments: list[bytes | bytearray | memoryview] = []
+        """Finished segments of the records, in order; then ``tail``."""
+        self.tail = bytearray()
+        self.size = 0
+        """Bytes of the records so far: the segments' and ``tail``'s."""
         self.index: dict[int, array[int]] = {}
-        """Channel id → flat (log time ns, offset in ``records``) pairs, first-seen order."""
+        """Channel id → flat (log time ns, offset in the records) pairs, first-seen order."""
         self.messages = 0
         self.start_ns = 0
         self.end_ns = 0
 
     def add_record(self, record: bytes) -> None:
         """A whole non-message record (a Schema or Channel) at the chunk's current end."""
-        self.records += record
+        self.tail += record
+        self.size += len(record)
 
-    def add_message(self, channel_id: int, sequence: int, log_time_ns: int, data: bytes) -> None:
-        """A Message record; ``publish_time`` is ``log_time_ns``, as the session writer sets it."""
-        records = self.records
-        entries = self.index.get(channel_id)
-        if entries is None:
-            entries = self.index[channel_id] = array("Q")
-        entries.append(log_time_ns)
-        entries.append(len(records))
-        records += MESSAGE_HEAD.pack(
-            Opcode.MESSAGE,
-            _MESSAGE_FIXED + len(data),
-            channel_id,
-            sequence,
-            log_time_ns,
-            log_time_ns,
-        )
-        records += data
-        self._time(log_time_ns)
-
-    def add_message_parts(
-        self, channel_id: int, sequence: int, log_time_ns: int, parts: tuple[bytes, ...]
+    def add_message(
+        self, channel_id: int, sequence: int, log_time_ns: int, *parts: bytes | memoryview
     ) -> None:
-        """A Message record whose data is ``parts`` joined (saves copying a large payload
-        into a joined ``bytes`` first)."""
-        records = self.records
+        """A Message record whose data is ``parts`` joined; ``publish_time`` is
+        ``log_time_ns``, as the session writer sets it. A large part that cannot change
+        (``bytes``, a read-only ``memoryview``) is referenced until the chunk is written."""
         entries = self.index.get(channel_id)
         if entries is None:
             entries = self.index[channel_id] = array("Q")
         entries.append(log_time_ns)
-        entries.append(len(records))
-        size = sum(len(p) for p in parts)
-        records += MESSAGE_HEAD.pack(
+        entries.append(self.size)
+        size = 0
+        for p in parts:
+            size += len(p)
+        tail = self.tail
+        tail += MESSAGE_HEAD.pack(
             Opcode.MESSAGE, _MESSAGE_FIXED + size, channel_id, sequence, log_time_ns, log_time_ns
         )
         for p in parts:
-            records += p
-        self._time(log_time_ns)
-
-    def _time(self, log_time_ns: int) -> None:
+            if len(p) >= BY_REFERENCE_BYTES and (
+                isinstance(p, bytes) or (isinstance(p, memoryview) and p.readonly)
+            ):
+                self.segments.append(tail)
+                self.segments.append(p)
+                tail = self.tail = bytearray()
+            else:
+                tail += p
+        self.size += MESSAGE_HEAD.size + size
         if self.messages == 0:
             self.start_ns = self.end_ns = log_time_ns
         elif log_time_ns < self.start_ns:
@@ -105,6 +105,10 @@ class ChunkOut:
         elif log_time_ns > self.end_ns:
             self.end_ns = log_time_ns
         self.messages += 1
+
+    def records(self) -> list[bytes | bytearray | memoryview]:
+        """The chunk's records, as segments to write one after another."""
+        return [*self.segments, self.tail]
 
 
 def take_registered(writer: Writer, chunk: ChunkOut) -> None:
@@ -127,21 +131,26 @@ def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -
     w: Any = writer
     stream: IO[bytes] = w._Writer__stream
     stats = w._Writer__statistics
-    data = chunk.records
-    crc = zlib.crc32(data)
+    segments = chunk.records()
+    crc = 0
+    for seg in segments:
+        crc = zlib.crc32(seg, crc)
     name = _COMPRESSION_NAME[compression]
-    stored: bytes | bytearray = zstandard.compress(data) if name else data
+    if name:
+        segments = [zstandard.compress(b"".join(segments))]
+    stored_size = sum(len(seg) for seg in segments)
     name_b = name.encode()
-    length = 8 + 8 + 8 + 4 + 4 + len(name_b) + 8 + len(stored)
+    length = 8 + 8 + 8 + 4 + 4 + len(name_b) + 8 + stored_size
     head = (
-        CHUNK_HEAD.pack(Opcode.CHUNK, length, chunk.start_ns, chunk.end_ns, len(data), crc)
+        CHUNK_HEAD.pack(Opcode.CHUNK, length, chunk.start_ns, chunk.end_ns, chunk.size, crc)
         + _U32.pack(len(name_b))
         + name_b
-        + _U64.pack(len(stored))
+        + _U64.pack(stored_size)
     )
     start = stream.tell()
     stream.write(head)
-    stream.write(stored)
+    for seg in segments:
+        stream.write(seg)
     index_start = start + 9 + length
     offsets: dict[int, int] = {}
     parts: list[bytes] = []
@@ -165,8 +174,8 @@ def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -
             message_index_offsets=offsets,
             message_index_length=pos - index_start,
             compression=name,
-            compressed_size=len(stored),
-            uncompressed_size=len(data),
+            compressed_size=stored_size,
+            uncompressed_size=chunk.size,
         )
     )
     if stats.message_count == 0:

@@ -155,19 +155,22 @@ class SessionWriter:
     def write_image(
         self,
         topic: str,
-        data: bytes,
+        data: bytes | memoryview,
         image_format: str,
         log_time_ns: int,
         *,
         frame_id: str = "camera_left",
         sequence: int = 0,
     ) -> None:
-        """Write one encoded camera frame (``png`` or ``jpeg``) as foxglove.CompressedImage."""
+        """Write one encoded camera frame (``png`` or ``jpeg``) as foxglove.CompressedImage.
+
+        ``bytes`` or a read-only ``memoryview`` is written from where it is, when its chunk is
+        (it must stay valid until then); other buffers are copied."""
         if self._closed:
             raise SessionWriteError(f"{self.partial}: the session writer is closed")
         head, tail = image_wrapping(frame_id, len(data), image_format, log_time_ns)
         cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
-        self._chunk.add_message_parts(cid, sequence & 0xFFFFFFFF, log_time_ns, (head, data, tail))
+        self._chunk.add_message(cid, sequence & 0xFFFFFFFF, log_time_ns, head, data, tail)
         self._counted(len(head) + len(data) + len(tail), log_time_ns, image=True)
 
     def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:

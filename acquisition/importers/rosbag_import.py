@@ -1,7 +1,8 @@
 """``acq import rosbag``: one bag in, one session file out, in a stream.
 
-Memory stays bounded whatever the bag's length: messages go from the bag's reader straight to
-the session writer; the only buffers are a few recent poses (to rotate base-oriented twists
+Memory stays bounded whatever the bag's length (but for the bag's index, which ``rosbags``
+holds anyway): messages go from the bag's reader straight to the session writer (a camera
+frame by reference to the mapped bag, until its chunk is written); the only buffers are a few recent poses (to rotate base-oriented twists
 with the pose of the same instant) and the twists waiting for that pose.
 """
 
@@ -23,7 +24,11 @@ from acquisition.importers import conversion as cv
 from acquisition.importers.bags import BagSource, bag_stem, find_bags, sha256_bag
 from acquisition.importers.errors import BagImportError, MissingRoleError, WrongTypeError
 from acquisition.importers.profiles import Resolution, resolve
-from acquisition.importers.session_io import SessionSink, session_out_pipelined, software_version
+from acquisition.importers.session_io import (
+    SessionSink,
+    session_out,
+    software_version,
+)
 from schemas import topics as tp
 from schemas.conditions import ClipName
 from schemas.session import DeviceInfo, RigGeometry, SessionInfo
@@ -213,7 +218,8 @@ class _Streams:
             else (tp.CAMERA_RIGHT_IMAGE, tp.CAMERA_RIGHT_FRAME_INFO, "camera_right")
         )
         stamp, declared, raw = v
-        data = bytes(raw)  # kept as it is: no re-encoding
+        # Kept as it is (no re-encoding); a read-only view of the bag is written from there.
+        data = raw if isinstance(raw, memoryview) and raw.readonly else bytes(raw)
         fmt = cv.image_format(data, declared, where)
         if role not in self.sizes:
             self.sizes[role] = _image_size(data, where)
@@ -267,10 +273,11 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
         by_topic: dict[str, list[str]] = {}
         for role, topic in res.topics.items():
             by_topic.setdefault(topic, []).append(role)
-        # The session is written by a second process while this one reads the bag, and the
-        # bag's hash is taken on a thread beside both (hashlib works outside the GIL). The
-        # writer starts first: it is forked, and a fork should not copy running threads.
-        with session_out_pipelined(out, info, compression=SESSION_COMPRESSION) as w:
+        # The session is written here, in the reading thread: its chunks cost little more than
+        # copying the bag's bytes (a second process cost more in sending the camera frames
+        # through a pipe than it saved), and the bag's hash is taken on a thread beside it
+        # (hashlib works outside the GIL).
+        with session_out(out, info, compression=SESSION_COMPRESSION) as w:
             hasher = ThreadPoolExecutor(max_workers=1)
             try:
                 sha_future = hasher.submit(sha256_bag, path)

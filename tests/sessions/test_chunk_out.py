@@ -14,12 +14,13 @@ from sessions.writer import image_wrapping
 
 _NEVER = 1 << 62
 # (channel index, log time ns, payload): out of order in time, channels interleaved, a channel
-# first seen in the second chunk, an empty payload.
+# first seen in the second chunk, an empty payload, payloads large enough to be kept by reference.
 _MESSAGES = [
     (0, 1_000, b'{"a":1}'),
-    (1, 900, b"x" * 5000),
+    (1, 900, bytes(range(256)) * 300),
     (0, 1_200, b""),
-    (1, 1_100, b"y"),
+    (1, 1_100, b"y" * 70_000),
+    (0, 1_300, b"z"),
 ]
 
 
@@ -52,7 +53,8 @@ def _ours(compression: CompressionType) -> bytes:
     take_registered(w, chunk)
     for i, (c, t, data) in enumerate(_MESSAGES):
         if i % 2:
-            chunk.add_message_parts(chans[c], i, t, (data[:3], data[3:]))
+            view = memoryview(data)
+            chunk.add_message(chans[c], i, t, view[:3], view[3:])
         else:
             chunk.add_message(chans[c], i, t, data)
         if i == 0:
