@@ -177,22 +177,19 @@ class BagSource:
             conns: list[Connection] = [c for c in reader.connections if c.topic in wanted]
             if self.kind == "ros1" and len(reader.readers) == 1:
                 fast = {c.id: ros1_raw.DECODERS.get(c.msgtype) for c in conns if _standard(c)}
-                try:
-                    for conn, t, raw in ros1_raw.indexed_messages(reader.readers[0], conns):
-                        decode = fast.get(conn.id)
-                        if decode is None:
-                            msg = reader.deserialize(bytes(raw), conn.msgtype)
-                            yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
-                            continue
-                        try:
-                            values = decode(raw)
-                        except (struct.error, UnicodeDecodeError) as exc:
-                            raise ros1_raw.decode_error(
-                                f"{self.path}: topic {conn.topic}", conn.msgtype, exc
-                            ) from exc
-                        yield conn.topic, t, values
-                except ValueError as exc:
-                    raise NotABagError(f"{self.path}: {exc}") from exc
+                for conn, t, raw in ros1_raw.indexed_messages(reader.readers[0], conns):
+                    decode = fast.get(conn.id)
+                    if decode is None:
+                        msg = reader.deserialize(bytes(raw), conn.msgtype)
+                        yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
+                        continue
+                    try:
+                        values = decode(raw)
+                    except (struct.error, UnicodeDecodeError) as exc:
+                        raise ros1_raw.decode_error(
+                            f"{self.path}: topic {conn.topic}", conn.msgtype, exc
+                        ) from exc
+                    yield conn.topic, t, values
                 return
             for conn, t, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)

@@ -238,7 +238,7 @@ def kinematics_for(tool: Tool) -> ToolKinematics:
     return tool_kinematics(tool)
 
 
-def image_format(data: bytes, declared: str, where: str) -> str:
+def image_format(data: bytes | memoryview, declared: str, where: str) -> str:
     """'jpeg' or 'png' from the bytes' magic (ROS ``format`` strings vary); else an error."""
     head = bytes(data[:4])
     if head.startswith(JPEG_MAGIC):

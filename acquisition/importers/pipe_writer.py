@@ -45,7 +45,7 @@ class SessionSink(Protocol):
     def write_image(
         self,
         topic: str,
-        data: bytes,
+        data: bytes | memoryview,
         image_format: str,
         log_time_ns: int,
         *,
@@ -144,15 +144,17 @@ class PipeWriter:
     def write_image(
         self,
         topic: str,
-        data: bytes,
+        data: bytes | memoryview,
         image_format: str,
         log_time_ns: int,
         *,
         frame_id: str = "camera_left",
         sequence: int = 0,
     ) -> None:
-        """As ``SessionWriter.write_image``."""
-        self._queue((_IMAGE, topic, data, image_format, log_time_ns, frame_id, sequence), len(data))
+        """As ``SessionWriter.write_image`` (the data is copied: it crosses a pipe)."""
+        self._queue(
+            (_IMAGE, topic, bytes(data), image_format, log_time_ns, frame_id, sequence), len(data)
+        )
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """As ``SessionWriter.add_metadata``."""

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from acquisition.importers.errors import WrongTypeError
+from acquisition.importers.errors import NotABagError, WrongTypeError
 from acquisition.importers.profiles import IMAGE, JOINTS, MATRIX, POSE, TWIST, WRENCH
 
 _STAMP = struct.Struct("<III")  # seq, stamp sec, stamp nsec, then frame_id's length
@@ -152,8 +152,8 @@ def indexed_messages(reader: Any, connections: Sequence[Any]) -> Iterator[tuple[
     connection's place in ``connections``, then by the connection's own index order.
 
     Reads the chunks through an ``mmap`` (uncompressed chunks are sliced, never copied); the
-    messages are ``memoryview`` slices, valid while the generator runs. Raises ``ValueError``
-    on a record that is not the message data its index points at."""
+    messages are read-only ``memoryview`` slices of the map. Raises ``NotABagError`` where
+    the index points at a record that is not message data."""
     columns = []
     for rank, c in enumerate(connections):
         entries = reader.indexes.get(c.id, [])
@@ -200,6 +200,9 @@ def _walk(
                 pos = end + 4 + size
                 continue
             if op != _OP_MSGDATA:
-                raise ValueError(f"chunk at byte {chunk_pos}: no message data at offset {offset}")
+                raise NotABagError(
+                    f"{reader.path}: chunk at byte {chunk_pos}: no message data at the index's "
+                    f"offset {offset}"
+                )
             yield connections[rank], t, buf[end + 4 : end + 4 + size]
             break

@@ -2,8 +2,9 @@
 
 Memory stays bounded whatever the bag's length (but for the bag's index, which ``rosbags``
 holds anyway): messages go from the bag's reader straight to the session writer (a camera
-frame by reference to the mapped bag, until its chunk is written); the only buffers are a few recent poses (to rotate base-oriented twists
-with the pose of the same instant) and the twists waiting for that pose.
+frame by reference to the mapped bag, until its chunk is written); the only buffers are a few
+recent poses (to rotate base-oriented twists with the pose of the same instant) and the
+twists waiting for that pose.
 """
 
 from __future__ import annotations
@@ -93,7 +94,7 @@ def clip_from_name(name: str) -> ClipName:
     return ClipName.parse(f"{m.group(1)}_{m.group(2)}_{m.group(3)}_{int(m.group(4)):02d}")
 
 
-def _image_size(data: bytes, where: str) -> tuple[int, int]:
+def _image_size(data: bytes | memoryview, where: str) -> tuple[int, int]:
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise WrongTypeError(f"{where}: the first frame does not decode")
