@@ -1,5 +1,5 @@
 """ROS messages (their plain values: ``FROM_MESSAGE``, ``ros1_raw``) → contract-1 messages, as
-JSON bytes, written from templates (numbers as ``repr`` writes them, as ``json.dumps`` does).
+JSON bytes, written from templates (numbers by orjson, in their shortest round-trip form).
 
 The rules (``docs/protocols.md``, "ROS recordings"):
 - ``header.stamp`` is the device's clock; a zero stamp means the device gave none, so
@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import orjson
 
 from acquisition.importers.errors import WrongTypeError
 from acquisition.importers.profiles import IMAGE, JOINTS, MATRIX, POSE, TWIST, WRENCH
@@ -43,17 +44,9 @@ def stamp_s(msg: Any) -> float | None:
     return float(st.sec) + float(st.nanosec) * 1e-9
 
 
-def _num(value: float | None) -> str:
-    """A JSON number (``null`` for ``None``); ``repr`` is the shortest round-trip form, as
-    ``json.dumps`` writes it."""
-    return "null" if value is None else repr(float(value))
-
-
-def _finite(text: str, where: str) -> str:
-    # repr of a finite float never holds an "n"; "nan" and "inf" do.
-    if "n" in text:
-        raise WrongTypeError(f"{where}: a value that is not a finite number ({text[:80]})")
-    return text
+def _num(value: float | None) -> bytes:
+    """A JSON number (``null`` for ``None``); the stamp is a float, always finite."""
+    return orjson.dumps(value)
 
 
 def _vec(v: Any) -> list[float]:
@@ -64,12 +57,16 @@ def _dumps(obj: dict[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
-def _check(values: Any, where: str) -> str:
-    """``values`` (Python floats, or an array) as JSON numbers joined by commas; an error
-    naming ``where`` for NaN or inf."""
+def _array(values: Any, where: str) -> bytes:
+    """``values`` (Python floats, or an array) as a JSON array of numbers (orjson: shortest
+    round-trip forms, ten times ``repr``'s speed); an error naming ``where`` for NaN or inf
+    (which orjson writes as ``null``: no number holds an "l")."""
     if isinstance(values, np.ndarray):
         values = values.tolist()
-    return _finite(",".join(map(repr, values)), where)
+    out = orjson.dumps(values)
+    if b"l" in out:
+        raise WrongTypeError(f"{where}: a value that is not finite ({list(values)[:12]})")
+    return out
 
 
 def wrench_json(
@@ -77,11 +74,12 @@ def wrench_json(
 ) -> bytes:
     """Force (N) and torque (N·m), six values → ``forcekit.WrenchSample`` (``frame_id``
     'sensor' or 'body')."""
-    v = _check(values, where).split(",")
-    return (
-        f'{{"frame_id":"{frame_id}","device_time_s":{_num(device_time_s)},'
-        f'"force_n":[{",".join(v[:3])}],"torque_nm":[{",".join(v[3:])}]}}'
-    ).encode()
+    return b'{"frame_id":"%b","device_time_s":%b,"force_n":%b,"torque_nm":%b}' % (
+        frame_id.encode(),
+        _num(device_time_s),
+        _array(values[:3], where),
+        _array(values[3:], where),
+    )
 
 
 def _floats(values: Any) -> list[float]:
@@ -91,7 +89,7 @@ def _floats(values: Any) -> list[float]:
     return [float(x) for x in values]
 
 
-_NAMES_JSON: dict[tuple[str, ...], str] = {}
+_NAMES_JSON: dict[tuple[str, ...], bytes] = {}
 
 
 def joints_json(
@@ -110,14 +108,16 @@ def joints_json(
     n = len(names)
     if len(position) < n:
         raise WrongTypeError(f"{where}: a joint state with {len(position)} positions; expected {n}")
-    p = _check(position[:n], where)
-    v = _check(velocity[:n], where)
-    e = _check(effort[:n], where)
-    body = f'"position":[{p}],"velocity":[{v}],"effort":[{e}]'
     names_json = _NAMES_JSON.get(names)
     if names_json is None:
-        names_json = _NAMES_JSON.setdefault(names, json.dumps(list(names)))
-    return (f'{{"device_time_s":{_num(device_time_s)},"name":{names_json},{body}}}').encode()
+        names_json = _NAMES_JSON.setdefault(names, json.dumps(list(names)).encode())
+    return b'{"device_time_s":%b,"name":%b,"position":%b,"velocity":%b,"effort":%b}' % (
+        _num(device_time_s),
+        names_json,
+        _array(position[:n], where),
+        _array(velocity[:n], where),
+        _array(effort[:n], where),
+    )
 
 
 def pose_parts(msg: Any) -> tuple[list[float], list[float]]:
@@ -126,7 +126,7 @@ def pose_parts(msg: Any) -> tuple[list[float], list[float]]:
     return _vec(p), [float(q.x), float(q.y), float(q.z), float(q.w)]
 
 
-_FRAME_JSON: dict[str, str] = {}
+_FRAME_JSON: dict[str, bytes] = {}
 
 
 def pose_json(
@@ -139,11 +139,13 @@ def pose_json(
     """Position (m) and orientation of the tool tip, PSM base frame → ``forcekit.PoseSample``."""
     frame = _FRAME_JSON.get(reference_frame)
     if frame is None:
-        frame = _FRAME_JSON.setdefault(reference_frame, json.dumps(reference_frame))
-    return (
-        f'{{"device_time_s":{_num(device_time_s)},"position_m":[{_check(position, where)}],'
-        f'"orientation_xyzw":[{_check(orientation_xyzw, where)}],"reference_frame":{frame}}}'
-    ).encode()
+        frame = _FRAME_JSON.setdefault(reference_frame, json.dumps(reference_frame).encode())
+    return b'{"device_time_s":%b,"position_m":%b,"orientation_xyzw":%b,"reference_frame":%b}' % (
+        _num(device_time_s),
+        _array(position, where),
+        _array(orientation_xyzw, where),
+        frame,
+    )
 
 
 def quat_to_matrix(q_xyzw: list[float]) -> F64:
@@ -209,10 +211,11 @@ def twist_json(
     if rotation is not None:
         linear = rotate_back(rotation, linear)
         angular = rotate_back(rotation, angular)
-    return (
-        f'{{"device_time_s":{_num(device_time_s)},"linear_mps":[{_check(linear, where)}],'
-        f'"angular_radps":[{_check(angular, where)}]}}'
-    ).encode()
+    return b'{"device_time_s":%b,"linear_mps":%b,"angular_radps":%b}' % (
+        _num(device_time_s),
+        _array(linear, where),
+        _array(angular, where),
+    )
 
 
 def jacobian_json(data: Any, where: str) -> bytes:
@@ -220,7 +223,7 @@ def jacobian_json(data: Any, where: str) -> bytes:
     ``forcekit.Jacobian``. The message has no header: no device clock."""
     if len(data) != 36:
         raise WrongTypeError(f"{where}: a Jacobian with {len(data)} values; expected 36 (6x6)")
-    return (f'{{"device_time_s":null,"rows":6,"cols":6,"data":[{_check(data, where)}]}}').encode()
+    return b'{"device_time_s":null,"rows":6,"cols":6,"data":%b}' % _array(data, where)
 
 
 def computed_jacobian_json(

@@ -12,6 +12,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_typestore
 
+from acquisition.importers import conversion as cv
 from acquisition.importers import ros1_raw
 from acquisition.importers.bags import BagSource
 from acquisition.importers.conversion import FROM_MESSAGE
@@ -138,3 +139,16 @@ def test_a_message_that_does_not_decode_is_a_one_line_error(tmp_path: Path) -> N
     with BagSource(bag) as src, pytest.raises(WrongTypeError) as err:
         list(src.decoded(["/a"]))
     assert "topic /a" in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_a_value_that_is_not_finite_is_refused(bad: float) -> None:
+    where = "x.bag: topic /force"
+    assert cv.wrench_json(None, (1.0, 2.0, 3.0, 0.0, 0.0, 1e-7), "sensor", where) == (
+        b'{"frame_id":"sensor","device_time_s":null,"force_n":[1.0,2.0,3.0],'
+        b'"torque_nm":[0.0,0.0,1e-7]}'
+    )
+    with pytest.raises(WrongTypeError, match=r"x\.bag: topic /force: a value that is not finite"):
+        cv.wrench_json(2.5, (1.0, bad, 3.0, 0.0, 0.0, 0.0), "sensor", where)
+    with pytest.raises(WrongTypeError, match="not finite"):
+        cv.twist_json(None, (1.0, 2.0, 3.0), (0.0, bad, 0.0))
