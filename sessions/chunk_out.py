@@ -120,37 +120,66 @@ def take_registered(writer: Writer, chunk: ChunkOut) -> None:
         chunk.add_record(builder.end())
 
 
-def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -> ChunkOut:
-    """Write ``chunk`` (if it holds a message) and its message indexes to ``writer``'s stream as
-    the library's ``flush`` would; returns the next, empty chunk (or ``chunk`` itself, kept,
-    when it has no message: its records go out with the next one, as in the library).
+class PlannedChunk:
+    """A chunk whose place in the file and whose index entries are settled (the library writer
+    already counts it), waiting to be written: ``write`` takes its CRC and writes its records,
+    GIL-free work that may run on another thread, provided nothing else writes meanwhile."""
 
-    Raises what the stream raises (``OSError`` on a full disk)."""
+    def __init__(
+        self,
+        chunk: ChunkOut,
+        compression: str,
+        stored: list[bytes | bytearray | memoryview],
+        stored_size: int,
+        index: bytes,
+    ) -> None:
+        self._raw = chunk.records()
+        self._head = (chunk.start_ns, chunk.end_ns, chunk.size)
+        self._name = compression.encode()
+        self._stored = stored
+        self._stored_size = stored_size
+        self._index = index
+
+    def write(self, stream: IO[bytes]) -> None:
+        """Write the Chunk record and its Message Index records; raises what the stream raises
+        (``OSError`` on a full disk)."""
+        crc = 0
+        for seg in self._raw:
+            crc = zlib.crc32(seg, crc)
+        name = self._name
+        length = 8 + 8 + 8 + 4 + 4 + len(name) + 8 + self._stored_size
+        start_ns, end_ns, size = self._head
+        stream.write(
+            CHUNK_HEAD.pack(Opcode.CHUNK, length, start_ns, end_ns, size, crc)
+            + _U32.pack(len(name))
+            + name
+            + _U64.pack(self._stored_size)
+        )
+        for seg in self._stored:
+            stream.write(seg)
+        stream.write(self._index)
+
+
+def plan_chunk(
+    writer: Writer, chunk: ChunkOut, compression: CompressionType
+) -> PlannedChunk | None:
+    """Settle ``chunk`` at the current end of ``writer``'s stream: compress it (zstd), give the
+    library writer its Chunk Index and statistics as its ``flush`` would, and return what is
+    left to write (``None``, and ``chunk`` kept, when it has no message: its records go out
+    with the next one, as in the library). ``write`` must follow before anything else is
+    written to the stream."""
     if chunk.messages == 0:
-        return chunk
+        return None
     w: Any = writer
     stream: IO[bytes] = w._Writer__stream
     stats = w._Writer__statistics
-    segments = chunk.records()
-    crc = 0
-    for seg in segments:
-        crc = zlib.crc32(seg, crc)
     name = _COMPRESSION_NAME[compression]
+    stored = chunk.records()
     if name:
-        segments = [zstandard.compress(b"".join(segments))]
-    stored_size = sum(len(seg) for seg in segments)
-    name_b = name.encode()
-    length = 8 + 8 + 8 + 4 + 4 + len(name_b) + 8 + stored_size
-    head = (
-        CHUNK_HEAD.pack(Opcode.CHUNK, length, chunk.start_ns, chunk.end_ns, chunk.size, crc)
-        + _U32.pack(len(name_b))
-        + name_b
-        + _U64.pack(stored_size)
-    )
+        stored = [zstandard.compress(b"".join(stored))]
+    stored_size = sum(len(seg) for seg in stored)
+    length = 8 + 8 + 8 + 4 + 4 + len(name.encode()) + 8 + stored_size
     start = stream.tell()
-    stream.write(head)
-    for seg in segments:
-        stream.write(seg)
     index_start = start + 9 + length
     offsets: dict[int, int] = {}
     parts: list[bytes] = []
@@ -164,7 +193,6 @@ def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -
         parts.append(record + body)
         pos += len(record) + len(body)
         stats.channel_message_counts[cid] += len(entries) // 2
-    stream.write(b"".join(parts))
     w._Writer__chunk_indices.append(
         ChunkIndex(
             message_start_time=chunk.start_ns,
@@ -185,4 +213,17 @@ def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -
     stats.message_end_time = max(stats.message_end_time, chunk.end_ns)
     stats.message_count += chunk.messages
     stats.chunk_count += 1
+    return PlannedChunk(chunk, name, stored, stored_size, b"".join(parts))
+
+
+def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -> ChunkOut:
+    """Write ``chunk`` (if it holds a message) and its message indexes to ``writer``'s stream as
+    the library's ``flush`` would; returns the next, empty chunk (or ``chunk`` itself, kept,
+    when it has no message).
+
+    Raises what the stream raises (``OSError`` on a full disk)."""
+    planned = plan_chunk(writer, chunk, compression)
+    if planned is None:
+        return chunk
+    planned.write(getattr(writer, "_Writer__stream"))  # noqa: B009 (name-mangled)
     return ChunkOut()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
@@ -33,7 +34,7 @@ from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
 from schemas.session import SessionInfo, SimulationTruth
 from schemas.version import software_version
 from sessions.checksums import with_crc
-from sessions.chunk_out import ChunkOut, take_registered, write_chunk
+from sessions.chunk_out import ChunkOut, PlannedChunk, plan_chunk, take_registered, write_chunk
 from sessions.errors import SessionExistsError, SessionWriteError
 from sessions.files import PROFILE, free_space, partial_path
 
@@ -58,10 +59,16 @@ class SessionWriter:
         chunk_size_bytes: int = 4 * 1024 * 1024,
         fsync: bool = False,
         compression: str = "zstd",
+        background_writes: bool = False,
     ) -> None:
         """``compression``: ``zstd`` (the default) or ``none``, for every chunk that is not
         mostly images (those are always stored uncompressed); ``none`` suits writers that care
-        for speed over size."""
+        for speed over size.
+
+        ``background_writes``: a closed chunk's CRC and its write to the OS (GIL-free work,
+        about 1 ms a MB) run on a thread while the caller goes on; one chunk at most is in
+        flight, and its failure is raised by the next ``flush``, ``add_metadata``,
+        ``add_attachment``, ``finish`` or ``close``. For bulk writers (imports)."""
         if compression not in CHUNK_COMPRESSION:
             raise ValueError(f"chunk compression {compression!r}: expected one of zstd, none")
         self.path = Path(path)
@@ -78,6 +85,14 @@ class SessionWriter:
         self._chunk_size = chunk_size_bytes
         self._compression = CHUNK_COMPRESSION[compression]
         self._fsync = fsync
+        self._pool = (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="session-chunks")
+            if background_writes
+            else None
+        )
+        self._pending: Future[None] | None = None
+        self._broken: OSError | None = None
+        """The first failed write: the file's end is unknown after it."""
         # The size limit is applied here (``_add``), so that the chunk's compression can be
         # chosen before it is closed; the library's own limit is never reached.
         self._writer = Writer(
@@ -205,18 +220,39 @@ class SessionWriter:
         return CompressionType.NONE if images else self._compression
 
     def flush(self) -> None:
-        """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``)."""
+        """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``);
+        with ``background_writes``, start handing it over."""
         try:
-            self._chunk = write_chunk(self._writer, self._chunk, self._chunk_compression())
-            self._writer.flush()  # type: ignore[no-untyped-call]
-            if self._fsync:
-                os.fsync(self._stream.fileno())
-            self._good_end = self._stream.tell()  # the library flushed the stream
+            self._settle()
+            planned = plan_chunk(self._writer, self._chunk, self._chunk_compression())
+            if planned is not None:
+                self._chunk = ChunkOut()
+            if self._pool is not None:
+                self._pending = self._pool.submit(self._write_out, planned)
+            else:
+                self._write_out(planned)
         except OSError as exc:
             raise self._failed("writing", exc) from exc
         self._chunk_first_ns = None
         self._chunk_bytes = self._chunk_image_bytes = 0
         self._last_flush_wall = time.monotonic()
+
+    def _write_out(self, planned: PlannedChunk | None) -> None:
+        """Write a settled chunk (if any) and flush the stream (as the library's ``flush``
+        does: nothing else is ever left in its record builder)."""
+        stream: IO[bytes] = getattr(self._writer, "_Writer__stream")  # noqa: B009
+        if planned is not None:
+            planned.write(stream)
+        stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+        self._good_end = stream.tell()
+
+    def _settle(self) -> None:
+        """Wait for the chunk being written in the background; raise what failed there."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """Write a metadata record (string → string) with its ``crc32`` key
@@ -225,6 +261,7 @@ class SessionWriter:
         MCAP gives metadata no CRC of its own; the key lets a reader tell a damaged record.
         """
         try:
+            self._settle()
             self._writer.add_metadata(name, with_crc(values))
         except OSError as exc:
             raise self._failed("writing", exc) from exc
@@ -246,6 +283,7 @@ class SessionWriter:
         """Attach a file (the rig config, a device's calibration); ``time_ns`` defaults to now."""
         now = time.time_ns() if time_ns is None else time_ns
         try:  # the MCAP library writes the attachment's CRC, which the reader checks
+            self._settle()
             self._writer.add_attachment(
                 create_time=now, log_time=now, name=name, media_type=media_type, data=data
             )
@@ -278,8 +316,11 @@ class SessionWriter:
         if self._closed:
             return
         self._closed = True
-        failure: OSError | None = None
+        failure: OSError | None = self._broken
         try:
+            if failure is not None:  # the stream's end is unknown: write nothing more
+                raise failure
+            self._settle()
             self._chunk = write_chunk(self._writer, self._chunk, self._chunk_compression())
             self._writer.finish()  # type: ignore[no-untyped-call]
             self._stream.flush()
@@ -287,6 +328,9 @@ class SessionWriter:
                 os.fsync(self._stream.fileno())
         except OSError as exc:
             failure = exc
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
         try:
             self._stream.close()  # flushes what is buffered: a full disk can fail here too
         except OSError as exc:
@@ -308,7 +352,9 @@ class SessionWriter:
             pass  # the file keeps its tail; still readable by the salvage scan
 
     def _failed(self, action: str, exc: OSError) -> SessionWriteError:
-        """One line naming the file, the error and the free space left on its disk."""
+        """One line naming the file, the error and the free space left on its disk. The
+        writer writes nothing more but the cut back to its last whole chunk, on closing."""
+        self._broken = self._broken or exc
         why = exc.strerror or str(exc) or type(exc).__name__
         return SessionWriteError(
             f"{self.partial}: {action} failed: {why} ({free_space(self.partial)})"

@@ -274,11 +274,11 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
         by_topic: dict[str, list[str]] = {}
         for role, topic in res.topics.items():
             by_topic.setdefault(topic, []).append(role)
-        # The session is written here, in the reading thread: its chunks cost little more than
-        # copying the bag's bytes (a second process cost more in sending the camera frames
-        # through a pipe than it saved), and the bag's hash is taken on a thread beside it
-        # (hashlib works outside the GIL).
-        with session_out(out, info, compression=SESSION_COMPRESSION) as w:
+        # The session is built here, in the reading thread (a second process cost more in
+        # sending the camera frames through a pipe than it saved); its chunks' CRCs and writes,
+        # and the bag's hash, run on threads beside it (zlib, hashlib and file writes work
+        # outside the GIL).
+        with session_out(out, info, compression=SESSION_COMPRESSION, background_writes=True) as w:
             hasher = ThreadPoolExecutor(max_workers=1)
             try:
                 sha_future = hasher.submit(sha256_bag, path)

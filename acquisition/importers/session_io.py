@@ -31,13 +31,13 @@ __all__ = [
 
 @contextlib.contextmanager
 def session_out(
-    path: Path, info: SessionInfo, *, compression: str = "zstd"
+    path: Path, info: SessionInfo, *, compression: str = "zstd", background_writes: bool = False
 ) -> Iterator[SessionWriter]:
     """A writer for ``path`` that renames it into place on success and leaves nothing on error.
 
-    ``compression``: the chunks' (``SessionWriter``'s ``zstd`` or ``none``).
+    ``compression`` and ``background_writes``: as ``SessionWriter`` takes them.
     """
-    writer = SessionWriter(path, info, compression=compression)
+    writer = SessionWriter(path, info, compression=compression, background_writes=background_writes)
     try:
         yield writer
     except BaseException:
