@@ -86,11 +86,13 @@ def test_md5_table_is_the_standard_definitions() -> None:
         assert STORE.generate_msgdef(msgtype)[1] == md5
 
 
-def _bag(path: Path, chunk_bytes: int = 600) -> Path:
+def _bag(path: Path, chunk_bytes: int = 600, compression: str | None = None) -> Path:
     """Two topics (and a second connection on one of them), equal receive times across
     connections, times going back across chunks."""
     writer = Ros1Writer(path)
     writer.chunk_threshold = chunk_bytes
+    if compression is not None:
+        writer.set_compression(Ros1Writer.CompressionFormat[compression])
     msgs = dict(_messages("f", (3, 4)))
     with writer as w:
         a = w.add_connection("/a", WRENCH, typestore=STORE)
@@ -104,8 +106,9 @@ def _bag(path: Path, chunk_bytes: int = 600) -> Path:
     return path
 
 
-def test_indexed_messages_come_in_rosbags_order(tmp_path: Path) -> None:
-    bag = _bag(tmp_path / "order.bag")
+@pytest.mark.parametrize("compression", [None, "LZ4", "BZ2"])
+def test_indexed_messages_come_in_rosbags_order(tmp_path: Path, compression: str | None) -> None:
+    bag = _bag(tmp_path / "order.bag", compression=compression)
     with AnyReader([bag]) as r:
         conns = [c for c in r.connections if c.topic != "/b"] + [
             c for c in r.connections if c.topic == "/b"
