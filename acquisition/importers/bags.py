@@ -21,7 +21,7 @@ from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
-from acquisition.importers import ros1_active, ros1_raw
+from acquisition.importers import ros1_active, ros1_raw, ros2_raw
 from acquisition.importers.conversion import FROM_MESSAGE
 from acquisition.importers.errors import NotABagError
 
@@ -169,7 +169,8 @@ class BagSource:
     def decoded(self, topics: Collection[str]) -> Iterator[tuple[str, int, Any]]:
         """(topic as written, receive time ns, plain values) for ``topics``, bag order: the
         values ``conversion.FROM_MESSAGE`` gives for the topic's type. ROS 1 messages of the
-        standard definitions are decoded from their bytes (``ros1_raw``), the rest deserialised.
+        standard definitions and little-endian ROS 2 messages are decoded from their bytes
+        (``ros1_raw``, ``ros2_raw``), the rest deserialised by ``rosbags``.
         Raises ``WrongTypeError`` for a message that does not decode."""
         wanted = set(topics)
         if self._reader is not None:
@@ -191,9 +192,24 @@ class BagSource:
                         ) from exc
                     yield conn.topic, t, values
                 return
+            cdr = (
+                {c.id: ros2_raw.DECODERS.get(c.msgtype) for c in conns}
+                if self.kind == "ros2"
+                else {}
+            )
             for conn, t, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
+                decode = cdr.get(conn.id)
+                if decode is None or not ros2_raw.little_endian(raw):
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
+                    continue
+                try:
+                    values = decode(raw)
+                except (struct.error, UnicodeDecodeError) as exc:
+                    raise ros1_raw.decode_error(
+                        f"{self.path}: topic {conn.topic}", conn.msgtype, exc
+                    ) from exc
+                yield conn.topic, t, values
             return
         for c, t, raw in ros1_active.scan(self.path, ros1_active.ScanResult()):
             if c.topic not in wanted:

@@ -13,7 +13,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_typestore
 
 from acquisition.importers import conversion as cv
-from acquisition.importers import ros1_raw
+from acquisition.importers import ros1_raw, ros2_raw
 from acquisition.importers.bags import BagSource
 from acquisition.importers.conversion import FROM_MESSAGE
 from acquisition.importers.errors import WrongTypeError
@@ -78,6 +78,21 @@ def test_each_type_decodes_as_rosbags_deserialises_it(frame: str, stamp: tuple[i
         raw = bytes(STORE.serialize_ros1(msg, msgtype))
         ours = ros1_raw.DECODERS[msgtype](memoryview(raw))
         theirs = FROM_MESSAGE[msgtype](STORE.deserialize_ros1(raw, msgtype))
+        assert _plain(ours) == _plain(theirs), msgtype
+
+
+@pytest.mark.parametrize(
+    ("frame", "stamp"), [("", (0, 0)), ("bas", (1_700_000_000, 999_999_999)), ("é" * 13, (5, 0))]
+)
+def test_each_type_decodes_from_cdr_as_rosbags_deserialises_it(
+    frame: str, stamp: tuple[int, int]
+) -> None:
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    for msgtype, msg in _messages(frame, stamp):
+        raw = bytes(store.serialize_cdr(msg, msgtype))
+        assert ros2_raw.little_endian(raw)
+        ours = ros2_raw.DECODERS[msgtype](memoryview(raw))
+        theirs = FROM_MESSAGE[msgtype](store.deserialize_cdr(raw, msgtype))
         assert _plain(ours) == _plain(theirs), msgtype
 
 
