@@ -181,12 +181,14 @@ def main() -> None:
         }
         raw_s = min(floor(bag, used, False) for _ in range(args.repeat))
         floor_s = min(floor(bag, used, True) for _ in range(args.repeat))
-        times = []
+        times, cpu = [], []
         for i in range(args.repeat):
             out = root / f"out{i}"
             t = time.perf_counter()
+            main_cpu, all_cpu = time.thread_time(), time.process_time()
             import_bag(bag, out)
             times.append(time.perf_counter() - t)
+            cpu.append((time.thread_time() - main_cpu, time.process_time() - all_cpu))
             for p in out.iterdir():
                 os.unlink(p)
             out.rmdir()
@@ -201,6 +203,11 @@ def main() -> None:
             f"import (acq import rosbag):          {sec / import_s:7.1f} bag-s/s ({import_s:.2f} s)"
         )
         print(f"import / floor: {floor_s / import_s:.2f} (goal >= 0.8)")
+        best = cpu[times.index(import_s)]
+        print(
+            f"import CPU (fastest run): main thread {best[0]:.2f} s, all threads {best[1]:.2f} s "
+            "(the floor is one thread)"
+        )
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import mmap
+import os
 import struct
 from collections.abc import Collection, Iterator
 from pathlib import Path
@@ -83,8 +85,10 @@ def sha256_bag(path: Path) -> str:
         if folder:
             h.update(f.name.encode() + b"\0")
         with open(f, "rb") as fh:
-            while block := fh.read(1 << 20):
-                h.update(block)
+            if os.fstat(fh.fileno()).st_size == 0:
+                continue
+            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                h.update(mm)  # one call, outside the GIL, no copy
     return h.hexdigest()
 
 

@@ -16,6 +16,7 @@ them, from the index its reader already read, without its per-message stream rea
 from __future__ import annotations
 
 import contextlib
+import functools
 import mmap
 import struct
 from collections.abc import Callable, Iterator, Sequence
@@ -73,9 +74,16 @@ def pose(raw: Raw) -> tuple[float | None, tuple[float, ...], tuple[float, ...], 
     return stamp, v[:3], v[3:], bytes(raw[16 : 16 + n]).decode()
 
 
+@functools.lru_cache(maxsize=64)
+def _doubles(n: int) -> struct.Struct:
+    """The layout of ``n`` little-endian float64s (joint states and matrices repeat a few
+    lengths, each compiled once)."""
+    return struct.Struct(f"<{n}d")
+
+
 def _f64s(raw: Raw, o: int) -> tuple[tuple[float, ...], int]:
     (n,) = _U32.unpack_from(raw, o)
-    return struct.unpack_from(f"<{n}d", raw, o + 4), o + 4 + 8 * n
+    return _doubles(n).unpack_from(raw, o + 4), o + 4 + 8 * n
 
 
 def joints(

@@ -10,6 +10,7 @@ decoders take little-endian messages (``little_endian``); others are left to ``r
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -54,11 +55,18 @@ def _header(raw: Raw) -> tuple[float | None, str, int]:
     return stamp, bytes(raw[16 : 15 + n]).decode() if n else "", 16 + n
 
 
+@functools.lru_cache(maxsize=64)
+def _doubles(n: int) -> struct.Struct:
+    """The layout of ``n`` little-endian float64s (joint states and matrices repeat a few
+    lengths, each compiled once)."""
+    return struct.Struct(f"<{n}d")
+
+
 def _f64s(raw: Raw, o: int) -> tuple[tuple[float, ...], int]:
     o = _align(o, 4)
     (n,) = _U32.unpack_from(raw, o)
     o = _align(o + 4, 8) if n else o + 4
-    return struct.unpack_from(f"<{n}d", raw, o), o + 8 * n
+    return _doubles(n).unpack_from(raw, o), o + 8 * n
 
 
 def wrench(raw: Raw) -> tuple[float | None, tuple[float, ...]]:
