@@ -181,9 +181,9 @@ class BagSource:
             reader = self._reader
             conns: list[Connection] = [c for c in reader.connections if c.topic in wanted]
             if self.kind == "ros1" and len(reader.readers) == 1:
-                fast = {c.id: ros1_raw.DECODERS.get(c.msgtype) for c in conns if _standard(c)}
-                for conn, t, raw in ros1_raw.indexed_messages(reader.readers[0], conns):
-                    decode = fast.get(conn.id)
+                fast = [ros1_raw.DECODERS.get(c.msgtype) if _standard(c) else None for c in conns]
+                for rank, t, raw in ros1_raw.indexed_messages(reader.readers[0], conns):
+                    conn, decode = conns[rank], fast[rank]
                     if decode is None:
                         msg = reader.deserialize(bytes(raw), conn.msgtype)
                         yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)

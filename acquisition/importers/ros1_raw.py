@@ -27,7 +27,7 @@ import numpy as np
 from acquisition.importers.errors import NotABagError, WrongTypeError
 from acquisition.importers.profiles import IMAGE, JOINTS, MATRIX, POSE, TWIST, WRENCH
 
-_STAMP = struct.Struct("<III")  # seq, stamp sec, stamp nsec, then frame_id's length
+_HEADER = struct.Struct("<IIII")  # seq, stamp sec, stamp nsec, frame_id's length
 _U32 = struct.Struct("<I")
 _D3 = struct.Struct("<3d")
 _D6 = struct.Struct("<6d")
@@ -48,8 +48,7 @@ Raw = bytes | memoryview
 
 def _header(raw: Raw) -> tuple[float | None, int, int]:
     """(stamp s or None when zero, frame_id length, offset after the header)."""
-    _seq, sec, nsec = _STAMP.unpack_from(raw, 0)
-    (n,) = _U32.unpack_from(raw, 12)
+    _seq, sec, nsec, n = _HEADER.unpack_from(raw, 0)
     stamp = None if sec == 0 and nsec == 0 else float(sec) + float(nsec) * 1e-9
     return stamp, n, 16 + n
 
@@ -139,8 +138,9 @@ def decode_error(where: str, msgtype: str, exc: Exception) -> WrongTypeError:
 
 
 _OP_MSGDATA, _OP_CONNECTION = 2, 7
-_OP_FIRST = b"\x04\x00\x00\x00op="
-"""A record header whose first field is ``op`` (4 bytes: ``op=`` and the opcode)."""
+_RECORD_HEAD = struct.Struct("<II3sB")
+"""A record's start where rosbag writes ``op`` first: header length (u32), the first field's
+length (u32, 4), ``op=`` and the opcode (u8). Any other field order is looked for."""
 
 
 def _op(buf: Raw, start: int, end: int) -> int:
@@ -154,10 +154,11 @@ def _op(buf: Raw, start: int, end: int) -> int:
     return 0
 
 
-def indexed_messages(reader: Any, connections: Sequence[Any]) -> Iterator[tuple[Any, int, Raw]]:
-    """(connection, receive time ns, serialised message) of ``connections`` from an open
-    ``rosbags.rosbag1.Reader``, in the order its ``messages`` gives: by time, ties by the
-    connection's place in ``connections``, then by the connection's own index order.
+def indexed_messages(reader: Any, connections: Sequence[Any]) -> Iterator[tuple[int, int, Raw]]:
+    """(place of its connection in ``connections``, receive time ns, serialised message) of
+    the messages of ``connections`` in an open ``rosbags.rosbag1.Reader``, in the order its
+    ``messages`` gives: by time, ties by the connection's place, then by the connection's own
+    index order.
 
     Reads the chunks through an ``mmap`` (uncompressed chunks are sliced, never copied); the
     messages are read-only ``memoryview`` slices of the map. Raises ``NotABagError`` where
@@ -175,34 +176,38 @@ def indexed_messages(reader: Any, connections: Sequence[Any]) -> Iterator[tuple[
     with open(reader.path, "rb") as f:
         mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     try:
-        yield from _walk(reader, connections, table[order].tolist(), memoryview(mm))
+        yield from _walk(reader, table[order].tolist(), memoryview(mm))
+    except struct.error as exc:
+        raise NotABagError(f"{reader.path}: a chunk cut short ({exc})") from exc
     finally:
         # Slices handed out may still be alive: the map then closes when the last one goes.
         with contextlib.suppress(BufferError):
             mm.close()
 
 
-def _walk(
-    reader: Any, connections: Sequence[Any], rows: list[list[int]], view: memoryview
-) -> Iterator[tuple[Any, int, Raw]]:
+def _walk(reader: Any, rows: list[list[int]], view: memoryview) -> Iterator[tuple[int, int, Raw]]:
     chunks: dict[int, Raw] = {}
+    head = _RECORD_HEAD.unpack_from
     u32 = _U32.unpack_from
+    here: int = -1
+    buf: Raw = view
     for t, chunk_pos, offset, rank in rows:
-        buf = chunks.get(chunk_pos)
-        if buf is None:
-            if len(chunks) >= 4:
-                chunks.clear()
-            info = reader.chunks[chunk_pos]
-            raw = view[info.datapos : info.datapos + info.datasize]
-            plain = info.decompressor(raw)
-            buf = chunks[chunk_pos] = raw if plain is raw else memoryview(plain)
+        if chunk_pos != here:
+            got = chunks.get(chunk_pos)
+            if got is None:
+                if len(chunks) >= 4:
+                    chunks.clear()
+                info = reader.chunks[chunk_pos]
+                raw = view[info.datapos : info.datapos + info.datasize]
+                plain = info.decompressor(raw)
+                got = chunks[chunk_pos] = raw if plain is raw else memoryview(plain)
+            here, buf = chunk_pos, got
         pos = offset
         while True:
-            (hl,) = u32(buf, pos)
-            start = pos + 4
-            end = start + hl
-            # rosbag writes ``op`` first; any other order is looked for
-            op = buf[start + 7] if buf[start : start + 7] == _OP_FIRST else _op(buf, start, end)
+            hl, first, name, op = head(buf, pos)
+            end = pos + 4 + hl
+            if first != 4 or name != b"op=":
+                op = _op(buf, pos + 4, end)
             (size,) = u32(buf, end)
             if op == _OP_CONNECTION:
                 pos = end + 4 + size
@@ -212,5 +217,5 @@ def _walk(
                     f"{reader.path}: chunk at byte {chunk_pos}: no message data at the index's "
                     f"offset {offset}"
                 )
-            yield connections[rank], t, buf[end + 4 : end + 4 + size]
+            yield rank, t, buf[end + 4 : end + 4 + size]
             break

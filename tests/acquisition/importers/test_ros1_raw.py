@@ -130,7 +130,8 @@ def test_indexed_messages_come_in_rosbags_order(tmp_path: Path, compression: str
         ]
         theirs = [(c.id, t, bytes(raw)) for c, t, raw in r.messages(connections=conns)]
         ours = [
-            (c.id, t, bytes(raw)) for c, t, raw in ros1_raw.indexed_messages(r.readers[0], conns)
+            (conns[rank].id, t, bytes(raw))
+            for rank, t, raw in ros1_raw.indexed_messages(r.readers[0], conns)
         ]
         chunks = len(r.readers[0].chunks)  # type: ignore[union-attr]
     assert chunks > 3 and len(ours) == 20
