@@ -70,6 +70,34 @@ class ChunkOut:
         self.tail += record
         self.size += len(record)
 
+    def add_small(self, channel_id: int, sequence: int, log_time_ns: int, data: bytes) -> None:
+        """``add_message`` of one payload, always copied (a JSON message: the common case,
+        kept short)."""
+        entries = self.index.get(channel_id)
+        if entries is None:
+            entries = self.index[channel_id] = array("Q")
+        size = self.size
+        entries.append(log_time_ns)
+        entries.append(size)
+        tail = self.tail
+        tail += MESSAGE_HEAD.pack(
+            Opcode.MESSAGE,
+            _MESSAGE_FIXED + len(data),
+            channel_id,
+            sequence,
+            log_time_ns,
+            log_time_ns,
+        )
+        tail += data
+        self.size = size + MESSAGE_HEAD.size + len(data)
+        if self.messages == 0:
+            self.start_ns = self.end_ns = log_time_ns
+        elif log_time_ns < self.start_ns:
+            self.start_ns = log_time_ns
+        elif log_time_ns > self.end_ns:
+            self.end_ns = log_time_ns
+        self.messages += 1
+
     def add_message(
         self, channel_id: int, sequence: int, log_time_ns: int, *parts: bytes | memoryview
     ) -> None:

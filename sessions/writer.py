@@ -165,7 +165,8 @@ class SessionWriter:
 
         The bytes must validate against the topic's schema; the caller guarantees it.
         """
-        self._add(self.channel(topic), data, log_time_ns, sequence)
+        cid = self._channels.get(topic)
+        self._add(self.channel(topic) if cid is None else cid, data, log_time_ns, sequence)
 
     def write_image(
         self,
@@ -191,8 +192,15 @@ class SessionWriter:
     def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:
         if self._closed:
             raise SessionWriteError(f"{self.partial}: the session writer is closed")
-        self._chunk.add_message(channel_id, sequence & 0xFFFFFFFF, log_time_ns, data)
-        self._counted(len(data), log_time_ns)
+        self._chunk.add_small(channel_id, sequence & 0xFFFFFFFF, log_time_ns, data)
+        # as ``_counted`` (inline: once a message)
+        self.messages_written += 1
+        self._chunk_bytes += len(data)
+        first = self._chunk_first_ns
+        if first is None:
+            first = self._chunk_first_ns = log_time_ns
+        if log_time_ns - first >= self._chunk_span_ns or self._chunk_bytes > self._chunk_size:
+            self.flush()
 
     def _counted(self, size: int, log_time_ns: int, image: bool = False) -> None:
         """Account for one message of ``size`` bytes; close the chunk when it is full."""

@@ -56,7 +56,7 @@ def _ours(compression: CompressionType) -> bytes:
             view = memoryview(data)
             chunk.add_message(chans[c], i, t, view[:3], view[3:])
         else:
-            chunk.add_message(chans[c], i, t, data)
+            chunk.add_small(chans[c], i, t, data)
         if i == 0:
             chans.append(w.register_channel("/b", "json", sid))
             take_registered(w, chunk)
