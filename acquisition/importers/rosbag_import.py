@@ -283,6 +283,7 @@ def import_bag(path: Path, out_dir: Path, options: ImportOptions | None = None) 
             try:
                 sha_future = hasher.submit(sha256_bag, path)
                 streams = _Streams(w, res, info, str(path))
+                streams.sizes["camera"] = size  # of the first frame: decoded once
                 for topic, t_ns, msg in src.decoded(by_topic):
                     try:
                         for role in by_topic[topic]:
