@@ -69,17 +69,28 @@ def _array(values: Any, where: str) -> bytes:
     return out
 
 
+def _finite_dump(obj: dict[str, Any], nulls: int, where: str, values: Any) -> bytes:
+    """``obj`` as JSON by orjson, in one call; ``nulls`` is how many ``null`` it holds by
+    design (a missing stamp): any more is a NaN or inf among ``values``, which orjson writes
+    as ``null`` (the keys and fixed strings around them hold no "null")."""
+    out = orjson.dumps(obj)
+    if out.count(b"null") != nulls:
+        raise WrongTypeError(f"{where}: a value that is not finite ({list(values)[:12]})")
+    return out
+
+
 def wrench_json(
     device_time_s: float | None, values: Any, frame_id: str, where: str = "wrench"
 ) -> bytes:
     """Force (N) and torque (N·m), six values → ``forcekit.WrenchSample`` (``frame_id``
     'sensor' or 'body')."""
-    return b'{"frame_id":"%b","device_time_s":%b,"force_n":%b,"torque_nm":%b}' % (
-        frame_id.encode(),
-        _num(device_time_s),
-        _array(values[:3], where),
-        _array(values[3:], where),
-    )
+    obj = {
+        "frame_id": frame_id,
+        "device_time_s": device_time_s,
+        "force_n": values[:3],
+        "torque_nm": values[3:],
+    }
+    return _finite_dump(obj, device_time_s is None, where, values)
 
 
 def _floats(values: Any) -> list[float]:
@@ -87,9 +98,6 @@ def _floats(values: Any) -> list[float]:
         out: list[float] = values.astype(np.float64, copy=False).ravel().tolist()
         return out
     return [float(x) for x in values]
-
-
-_NAMES_JSON: dict[tuple[str, ...], bytes] = {}
 
 
 def joints_json(
@@ -108,16 +116,9 @@ def joints_json(
     n = len(names)
     if len(position) < n:
         raise WrongTypeError(f"{where}: a joint state with {len(position)} positions; expected {n}")
-    names_json = _NAMES_JSON.get(names)
-    if names_json is None:
-        names_json = _NAMES_JSON.setdefault(names, json.dumps(list(names)).encode())
-    return b'{"device_time_s":%b,"name":%b,"position":%b,"velocity":%b,"effort":%b}' % (
-        _num(device_time_s),
-        names_json,
-        _array(position[:n], where),
-        _array(velocity[:n], where),
-        _array(effort[:n], where),
-    )
+    p, v, e = position[:n], velocity[:n], effort[:n]
+    obj = {"device_time_s": device_time_s, "name": names, "position": p, "velocity": v, "effort": e}
+    return _finite_dump(obj, device_time_s is None, where, [*p, *v, *e])
 
 
 def pose_parts(msg: Any) -> tuple[list[float], list[float]]:
