@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
@@ -33,6 +34,7 @@ from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
 from schemas.session import SessionInfo, SimulationTruth
 from schemas.version import software_version
 from sessions.checksums import with_crc
+from sessions.chunk_out import ChunkOut, PlannedChunk, plan_chunk, take_registered, write_chunk
 from sessions.errors import SessionExistsError, SessionWriteError
 from sessions.files import PROFILE, free_space, partial_path
 
@@ -57,10 +59,16 @@ class SessionWriter:
         chunk_size_bytes: int = 4 * 1024 * 1024,
         fsync: bool = False,
         compression: str = "zstd",
+        background_writes: bool = False,
     ) -> None:
         """``compression``: ``zstd`` (the default) or ``none``, for every chunk that is not
         mostly images (those are always stored uncompressed); ``none`` suits writers that care
-        for speed over size."""
+        for speed over size.
+
+        ``background_writes``: a closed chunk's CRC and its write to the OS (GIL-free work,
+        about 1 ms a MB) run on a thread while the caller goes on; one chunk at most is in
+        flight, and its failure is raised by the next ``flush``, ``add_metadata``,
+        ``add_attachment``, ``finish`` or ``close``. For bulk writers (imports)."""
         if compression not in CHUNK_COMPRESSION:
             raise ValueError(f"chunk compression {compression!r}: expected one of zstd, none")
         self.path = Path(path)
@@ -77,6 +85,14 @@ class SessionWriter:
         self._chunk_size = chunk_size_bytes
         self._compression = CHUNK_COMPRESSION[compression]
         self._fsync = fsync
+        self._pool = (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="session-chunks")
+            if background_writes
+            else None
+        )
+        self._pending: Future[None] | None = None
+        self._broken: OSError | None = None
+        """The first failed write: the file's end is unknown after it."""
         # The size limit is applied here (``_add``), so that the chunk's compression can be
         # chosen before it is closed; the library's own limit is never reached.
         self._writer = Writer(
@@ -85,6 +101,7 @@ class SessionWriter:
             compression=CHUNK_COMPRESSION[compression],
             enable_data_crcs=False,
         )
+        self._chunk = ChunkOut()
         self._chunk_bytes = 0
         self._chunk_image_bytes = 0
         self._writer.start(profile=PROFILE, library=f"forcekit {software_version()}")
@@ -122,6 +139,7 @@ class SessionWriter:
             else:
                 data = message_schema_bytes(schema_name)
                 sid = self._writer.register_schema(schema_name, "jsonschema", data)
+            take_registered(self._writer, self._chunk)
             self._schemas[schema_name] = sid
         return sid
 
@@ -133,6 +151,7 @@ class SessionWriter:
                 schema_name = topics.TOPIC_SPECS[topic].schema_name
             encoding = "protobuf" if schema_name == COMPRESSED_IMAGE_SCHEMA else "json"
             cid = self._writer.register_channel(topic, encoding, self._schema_id(schema_name))
+            take_registered(self._writer, self._chunk)
             self._channels[topic] = cid
         return cid
 
@@ -146,43 +165,49 @@ class SessionWriter:
 
         The bytes must validate against the topic's schema; the caller guarantees it.
         """
-        self._add(self.channel(topic), data, log_time_ns, sequence)
+        cid = self._channels.get(topic)
+        self._add(self.channel(topic) if cid is None else cid, data, log_time_ns, sequence)
 
     def write_image(
         self,
         topic: str,
-        data: bytes,
+        data: bytes | memoryview,
         image_format: str,
         log_time_ns: int,
         *,
         frame_id: str = "camera_left",
         sequence: int = 0,
     ) -> None:
-        """Write one encoded camera frame (``png`` or ``jpeg``) as foxglove.CompressedImage."""
-        msg = CompressedImage(frame_id=frame_id, data=data, format=image_format)
-        msg.timestamp.FromNanoseconds(log_time_ns)
-        cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
-        self._add(cid, msg.SerializeToString(), log_time_ns, sequence, image=True)
+        """Write one encoded camera frame (``png`` or ``jpeg``) as foxglove.CompressedImage.
 
-    def _add(
-        self, channel_id: int, data: bytes, log_time_ns: int, sequence: int, image: bool = False
-    ) -> None:
+        ``bytes`` or a read-only ``memoryview`` is written from where it is, when its chunk is
+        (it must stay valid until then); other buffers are copied."""
         if self._closed:
             raise SessionWriteError(f"{self.partial}: the session writer is closed")
-        try:
-            self._writer.add_message(
-                channel_id=channel_id,
-                log_time=log_time_ns,
-                publish_time=log_time_ns,
-                data=data,
-                sequence=sequence & 0xFFFFFFFF,
-            )
-        except OSError as exc:
-            raise self._failed("writing", exc) from exc
+        head, tail = image_wrapping(frame_id, len(data), image_format, log_time_ns)
+        cid = self.channel(topic, COMPRESSED_IMAGE_SCHEMA)
+        self._chunk.add_message(cid, sequence & 0xFFFFFFFF, log_time_ns, head, data, tail)
+        self._counted(len(head) + len(data) + len(tail), log_time_ns, image=True)
+
+    def _add(self, channel_id: int, data: bytes, log_time_ns: int, sequence: int) -> None:
+        if self._closed:
+            raise SessionWriteError(f"{self.partial}: the session writer is closed")
+        self._chunk.add_small(channel_id, sequence & 0xFFFFFFFF, log_time_ns, data)
+        # as ``_counted`` (inline: once a message)
         self.messages_written += 1
         self._chunk_bytes += len(data)
+        first = self._chunk_first_ns
+        if first is None:
+            first = self._chunk_first_ns = log_time_ns
+        if log_time_ns - first >= self._chunk_span_ns or self._chunk_bytes > self._chunk_size:
+            self.flush()
+
+    def _counted(self, size: int, log_time_ns: int, image: bool = False) -> None:
+        """Account for one message of ``size`` bytes; close the chunk when it is full."""
+        self.messages_written += 1
+        self._chunk_bytes += size
         if image:
-            self._chunk_image_bytes += len(data)
+            self._chunk_image_bytes += size
         if self._chunk_first_ns is None:
             self._chunk_first_ns = log_time_ns
         if (
@@ -203,18 +228,39 @@ class SessionWriter:
         return CompressionType.NONE if images else self._compression
 
     def flush(self) -> None:
-        """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``)."""
-        _set_chunk_compression(self._writer, self._chunk_compression())
+        """Close the chunk in progress and hand it to the OS (and the disk, with ``fsync``);
+        with ``background_writes``, start handing it over."""
         try:
-            self._writer.flush()  # type: ignore[no-untyped-call]
-            if self._fsync:
-                os.fsync(self._stream.fileno())
-            self._good_end = self._stream.tell()  # the library flushed the stream
+            self._settle()
+            planned = plan_chunk(self._writer, self._chunk, self._chunk_compression())
+            if planned is not None:
+                self._chunk = ChunkOut()
+            if self._pool is not None:
+                self._pending = self._pool.submit(self._write_out, planned)
+            else:
+                self._write_out(planned)
         except OSError as exc:
             raise self._failed("writing", exc) from exc
         self._chunk_first_ns = None
         self._chunk_bytes = self._chunk_image_bytes = 0
         self._last_flush_wall = time.monotonic()
+
+    def _write_out(self, planned: PlannedChunk | None) -> None:
+        """Write a settled chunk (if any) and flush the stream (as the library's ``flush``
+        does: nothing else is ever left in its record builder)."""
+        stream: IO[bytes] = getattr(self._writer, "_Writer__stream")  # noqa: B009
+        if planned is not None:
+            planned.write(stream)
+        stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+        self._good_end = stream.tell()
+
+    def _settle(self) -> None:
+        """Wait for the chunk being written in the background; raise what failed there."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """Write a metadata record (string → string) with its ``crc32`` key
@@ -223,6 +269,7 @@ class SessionWriter:
         MCAP gives metadata no CRC of its own; the key lets a reader tell a damaged record.
         """
         try:
+            self._settle()
             self._writer.add_metadata(name, with_crc(values))
         except OSError as exc:
             raise self._failed("writing", exc) from exc
@@ -244,6 +291,7 @@ class SessionWriter:
         """Attach a file (the rig config, a device's calibration); ``time_ns`` defaults to now."""
         now = time.time_ns() if time_ns is None else time_ns
         try:  # the MCAP library writes the attachment's CRC, which the reader checks
+            self._settle()
             self._writer.add_attachment(
                 create_time=now, log_time=now, name=name, media_type=media_type, data=data
             )
@@ -276,15 +324,21 @@ class SessionWriter:
         if self._closed:
             return
         self._closed = True
-        failure: OSError | None = None
+        failure: OSError | None = self._broken
         try:
-            _set_chunk_compression(self._writer, self._chunk_compression())
+            if failure is not None:  # the stream's end is unknown: write nothing more
+                raise failure
+            self._settle()
+            self._chunk = write_chunk(self._writer, self._chunk, self._chunk_compression())
             self._writer.finish()  # type: ignore[no-untyped-call]
             self._stream.flush()
             if self._fsync:
                 os.fsync(self._stream.fileno())
         except OSError as exc:
             failure = exc
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
         try:
             self._stream.close()  # flushes what is buffered: a full disk can fail here too
         except OSError as exc:
@@ -306,7 +360,9 @@ class SessionWriter:
             pass  # the file keeps its tail; still readable by the salvage scan
 
     def _failed(self, action: str, exc: OSError) -> SessionWriteError:
-        """One line naming the file, the error and the free space left on its disk."""
+        """One line naming the file, the error and the free space left on its disk. The
+        writer writes nothing more but the cut back to its last whole chunk, on closing."""
+        self._broken = self._broken or exc
         why = exc.strerror or str(exc) or type(exc).__name__
         return SessionWriteError(
             f"{self.partial}: {action} failed: {why} ({free_space(self.partial)})"
@@ -315,16 +371,39 @@ class SessionWriter:
 
 _NEVER = 1 << 62
 """A chunk size the mcap library never reaches (``SessionWriter`` closes chunks itself)."""
-_COMPRESSION_ATTR = "_Writer__compression"
-"""Where ``mcap.writer.Writer`` (1.x) keeps the compression of the chunk it closes next; the
-library takes one compression per file, so the session writer sets it chunk by chunk."""
 
 
-def _set_chunk_compression(writer: Writer, compression: CompressionType) -> None:
-    """Compress the chunk ``writer`` closes next with ``compression``. On an mcap library that
-    keeps it elsewhere every chunk stays zstd (still a valid file, only slower to write)."""
-    if hasattr(writer, _COMPRESSION_ATTR):
-        setattr(writer, _COMPRESSION_ATTR, compression)
+def _varint(value: int) -> bytes:
+    """A protobuf base-128 varint of a non-negative ``value``."""
+    out = bytearray()
+    while value > 0x7F:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _field(tag: int, payload: bytes) -> bytes:
+    """A length-delimited protobuf field (omitted when empty, as proto3 writes it)."""
+    return bytes([tag]) + _varint(len(payload)) + payload if payload else b""
+
+
+def image_wrapping(
+    frame_id: str, data_size: int, image_format: str, log_time_ns: int
+) -> tuple[bytes, bytes]:
+    """The bytes before and after an image's ``data_size`` bytes of data in its
+    ``foxglove.CompressedImage`` message, as ``SerializeToString`` orders them (by field
+    number: timestamp 1, data 2, format 3, frame_id 4), so the frame is copied once, into the
+    chunk. A test checks them against the protobuf library."""
+    seconds, nanos = divmod(log_time_ns, 1_000_000_000)
+    stamp = (b"\x08" + _varint(seconds) if seconds else b"") + (
+        b"\x10" + _varint(nanos) if nanos else b""
+    )
+    head = b"\x0a" + _varint(len(stamp)) + stamp
+    if data_size:
+        head += b"\x12" + _varint(data_size)
+    tail = _field(0x1A, image_format.encode()) + _field(0x22, frame_id.encode())
+    return head, tail
 
 
 def session_metadata(info: SessionInfo) -> dict[str, str]:
