@@ -474,7 +474,7 @@ class SequenceDataset(Dataset[Sample]):
         grey, mean = self._clip(self.rows.clip[row])
         p = int(self.position[row])
         chans = [grey[max(p - o, 0)].astype(np.float32) - mean for o in self.offsets]
-        return (np.stack(chans) / np.float32(255.0)).astype(np.float32)
+        return np.asarray(np.stack(chans) / np.float32(255.0), dtype=np.float32)
 
     def __getitem__(self, row: int) -> Sample:
         if not 0 <= row < len(self):

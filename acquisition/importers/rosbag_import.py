@@ -25,11 +25,7 @@ from acquisition.importers import conversion as cv
 from acquisition.importers.bags import BagSource, bag_stem, find_bags, sha256_bag
 from acquisition.importers.errors import BagImportError, MissingRoleError, WrongTypeError
 from acquisition.importers.profiles import Resolution, resolve
-from acquisition.importers.session_io import (
-    SessionSink,
-    session_out,
-    software_version,
-)
+from acquisition.importers.session_io import SessionWriter, session_out, software_version
 from schemas import topics as tp
 from schemas.conditions import ClipName
 from schemas.session import DeviceInfo, RigGeometry, SessionInfo
@@ -138,7 +134,7 @@ def _session_info(
 class _Streams:
     """Converts each role's messages and writes them; holds the twist/pose pairing."""
 
-    def __init__(self, writer: SessionSink, res: Resolution, info: SessionInfo, where: str):
+    def __init__(self, writer: SessionWriter, res: Resolution, info: SessionInfo, where: str):
         self.w = writer
         self.res = res
         self.where = where

@@ -178,7 +178,7 @@ def drape(height: int, width: int) -> F32:
     weave = smooth_noise(rng, height, width, 1.5, octaves=1)
     lum = 0.85 + 0.22 * folds + 0.04 * weave
     base = np.array((0.20, 0.14, 0.11), np.float32)
-    out = np.clip(base[None, None, :] * lum[..., None], 0.0, 1.0).astype(np.float32)
+    out = np.asarray(np.clip(base[None, None, :] * lum[..., None], 0.0, 1.0), np.float32)
     out.setflags(write=False)
     return out
 
