@@ -23,6 +23,8 @@ linear rows first.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -214,6 +216,84 @@ def body_jacobian(kin: ToolKinematics, q: F64, chain: Chain | None = None) -> F6
         for r, axis in enumerate((tx, ty, tz)):
             body[:, r, i] = np.einsum("ij,ij->i", axis, lin)
     return body
+
+
+def _tip_columns() -> tuple[tuple[int, float], ...]:
+    """Per tool-tip axis, which axis of the last DH frame it is and its sign (the offset is a
+    signed permutation)."""
+    cols = []
+    for j in range(3):
+        k = int(np.flatnonzero(_TIP_OFFSET[:3, j])[0])
+        cols.append((k, float(_TIP_OFFSET[k, j])))
+    return tuple(cols)
+
+
+_TIP_COLUMNS = _tip_columns()
+
+
+def body_jacobian_one(kin: ToolKinematics, q: Sequence[float]) -> list[float]:
+    """The body Jacobian at one joint vector (6 values), row-major (36 floats), as
+    ``body_jacobian`` gives it, computed with scalar floats.
+
+    For the dVRK driver, which gets a few joint states at a time: numpy's per-call overhead
+    makes ``body_jacobian`` cost about the same for 1 or 4 states (some 80 array operations),
+    several times this. Raises ``KinematicsError`` unless ``q`` has 6 values.
+    """
+    if len(q) != 6:
+        raise KinematicsError(f"joint vector: expected 6 values, got {len(q)}")
+    cos, sin = math.cos, math.sin
+    # Axes x, y, z of the current frame and its origin, in the base frame.
+    xx, xy, xz = 1.0, 0.0, 0.0
+    yx, yy, yz = 0.0, 1.0, 0.0
+    zx, zy, zz = 0.0, 0.0, 1.0
+    px, py, pz = 0.0, 0.0, 0.0
+    axes: list[tuple[float, float, float, float, float, float]] = []  # z axis, origin
+    for i in range(6):
+        value = q[i] + kin.offset[i]
+        alpha = kin.alpha[i]
+        ca, sa = cos(alpha), sin(alpha)
+        # As frame_chain: B = R·Rx(alpha); R' = B·Rz(theta); p' = p + a·R[:, 0] + d·B[:, 2].
+        bx, by_, bz_ = ca * yx + sa * zx, ca * yy + sa * zy, ca * yz + sa * zz
+        nx, ny, nz = ca * zx - sa * yx, ca * zy - sa * yy, ca * zz - sa * yz
+        a = kin.a[i]
+        if a != 0.0:
+            px, py, pz = px + a * xx, py + a * xy, pz + a * xz
+        if kin.prismatic[i]:
+            d = kin.d[i] + value
+            px, py, pz = px + d * nx, py + d * ny, pz + d * nz
+            yx, yy, yz = bx, by_, bz_
+        else:
+            d = kin.d[i]
+            if d != 0.0:
+                px, py, pz = px + d * nx, py + d * ny, pz + d * nz
+            ct, st = cos(value), sin(value)
+            xx, xy, xz, yx, yy, yz = (
+                ct * xx + st * bx,
+                ct * xy + st * by_,
+                ct * xz + st * bz_,
+                ct * bx - st * xx,
+                ct * by_ - st * xy,
+                ct * bz_ - st * xz,
+            )
+        zx, zy, zz = nx, ny, nz
+        axes.append((zx, zy, zz, px, py, pz))
+    last = ((xx, xy, xz), (yx, yy, yz), (zx, zy, zz))
+    tip = [(s * last[k][0], s * last[k][1], s * last[k][2]) for k, s in _TIP_COLUMNS]
+    (t0x, t0y, t0z), (t1x, t1y, t1z), (t2x, t2y, t2z) = tip
+    out = [0.0] * 36
+    for i, (ax, ay, az, ox, oy, oz) in enumerate(axes):
+        if kin.prismatic[i]:
+            lx, ly, lz = ax, ay, az
+        else:
+            rx, ry, rz = px - ox, py - oy, pz - oz
+            lx, ly, lz = ay * rz - az * ry, az * rx - ax * rz, ax * ry - ay * rx
+            out[18 + i] = t0x * ax + t0y * ay + t0z * az
+            out[24 + i] = t1x * ax + t1y * ay + t1z * az
+            out[30 + i] = t2x * ax + t2y * ay + t2z * az
+        out[i] = t0x * lx + t0y * ly + t0z * lz
+        out[6 + i] = t1x * lx + t1y * ly + t1z * lz
+        out[12 + i] = t2x * lx + t2y * ly + t2z * lz
+    return out
 
 
 def tip_rotation(chain: Chain) -> F64:

@@ -25,8 +25,6 @@ import socket
 import time
 from collections.abc import Sequence
 
-import numpy as np
-
 from acquisition import kinematics
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
@@ -45,7 +43,7 @@ MAX_DATAGRAM_BYTES = 65536
 #: Kernel receive buffer asked for, so a busy host does not drop a burst (bytes).
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 #: Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): at
-#: 200 Hz × 8 commands, about 30 datagrams and 4 Jacobians (computed together) a wake-up
+#: 200 Hz × 8 commands, about 30 datagrams and 4 Jacobians a wake-up
 #: instead of one. Datagrams keep their kernel arrival times (``acquisition.drivers.udp``).
 BATCH_WAIT_S = 0.02
 
@@ -191,23 +189,21 @@ class DvrkDriver(Driver[DvrkSettings]):
         return self._jacobians_of([state])[0]
 
     def _jacobians_of(self, states: Sequence[JointState]) -> list[Jacobian | None]:
-        """The body Jacobians of a batch of joint states (one vectorised evaluation: numpy's
-        per-call overhead, not the arithmetic, is most of the cost of one)."""
+        """The body Jacobians of a batch of joint states (``None`` where the state has not 6
+        joints or no tool is configured), each computed with scalar floats: a read holds about
+        4 states, too few for numpy's per-call overhead to pay off."""
+        kin = self.kinematics
         out: list[Jacobian | None] = [None] * len(states)
-        if self.kinematics is None:
+        if kin is None:
             return out
-        six = [i for i, state in enumerate(states) if len(state.position) == 6]
-        if not six:
-            return out
-        q = np.asarray([states[i].position for i in six], dtype=np.float64)
-        jacs = kinematics.body_jacobian(self.kinematics, q).reshape(len(six), 36).tolist()
-        for i, data in zip(six, jacs, strict=True):
-            state = states[i]
+        for i, state in enumerate(states):
+            if len(state.position) != 6:
+                continue
             out[i] = Jacobian(
                 device_time_s=state.device_time_s,
                 rows=6,
                 cols=6,
-                data=data,
+                data=kinematics.body_jacobian_one(kin, state.position),
                 valid=state.valid,
             )
         return out

@@ -10,6 +10,7 @@ from acquisition.kinematics import (
     SHAFT_D_M,
     KinematicsError,
     body_jacobian,
+    body_jacobian_one,
     forward,
     inverse_position,
     tool_kinematics,
@@ -46,6 +47,22 @@ def test_body_jacobian_matches_finite_differences(tool: Tool) -> None:
             angular = _skew_vector(rt @ (plus[:3, :3] - minus[:3, :3]) / (2 * h))
             np.testing.assert_allclose(jac[k, :3, j], linear, atol=1e-7)
             np.testing.assert_allclose(jac[k, 3:, j], angular, atol=1e-6)
+
+
+@pytest.mark.parametrize("tool", [Tool.T1, Tool.T2])
+def test_scalar_body_jacobian_equals_the_vectorised_one(tool: Tool) -> None:
+    """The driver's one-state Jacobian is the same model, row-major, across the joint range."""
+    kin = tool_kinematics(tool)
+    low, high = np.array(kin.lower), np.array(kin.upper)
+    q = np.random.default_rng(3).uniform(low, high, size=(64, 6))
+    want = body_jacobian(kin, q).reshape(64, 36)
+    got = np.array([body_jacobian_one(kin, row.tolist()) for row in q])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_scalar_body_jacobian_refuses_a_short_joint_vector() -> None:
+    with pytest.raises(KinematicsError, match="6 values"):
+        body_jacobian_one(tool_kinematics(Tool.T1), [0.0] * 5)
 
 
 def test_tools_differ_in_wrist_length() -> None:
