@@ -28,7 +28,12 @@ from collections.abc import Sequence
 from acquisition import kinematics
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
-from acquisition.drivers.dvrk_codec import COMMAND_TOPICS, NOT_SERIALISED, StreamerParser
+from acquisition.drivers.dvrk_codec import (
+    COMMAND_TOPICS,
+    NOT_SERIALISED,
+    ParseResult,
+    StreamerParser,
+)
 from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
@@ -217,7 +222,8 @@ class DvrkDriver(Driver[DvrkSettings]):
             return []
         out: list[Sample | Frame] = []
         states: list[tuple[JointState, int]] = []
-        received = rejected = dropped = 0
+        result = ParseResult()  # the whole read's messages and counts
+        parse_into, stamped, messages = self.parser.parse_into, self._stamped, result.messages
         self.backlog = True  # unless the socket is found empty below
         for _ in range(1024):  # drain what is queued, bounded so a flood cannot starve stop
             try:
@@ -226,25 +232,24 @@ class DvrkDriver(Driver[DvrkSettings]):
                 self.backlog = False
                 break
             except OSError:
-                rejected += 1
+                result.rejected += 1
                 self.backlog = False
                 break
-            result = self.parser.parse(datagram)
-            rejected += result.rejected
-            dropped += result.dropped
-            self.ignored += result.ignored
-            for topic, message in result.messages:
+            first = len(messages)
+            parse_into(datagram, result)
+            for topic, message in messages[first:]:
                 if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
                     states.append((message, host_ns))
-                out.append(self._stamped(topic, message, host_ns))
-            received += len(result.messages)
+                out.append(stamped(topic, message, host_ns))
+        received = len(messages)
         if states:  # the Jacobians of the batch, each stamped like its measured_js
             jacobians = self._jacobians_of([state for state, _ in states])
             for (_, host_ns), jacobian in zip(states, jacobians, strict=True):
                 if jacobian is not None:
-                    out.append(self._stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
+                    out.append(stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
                     received += 1
-        self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        self.ignored += result.ignored
+        self.counters.add(received=received, rejected=result.rejected, dropped=result.dropped)
         return out
 
     def _stamped(self, topic: str, message: Message, host_ns: int) -> Sample:

@@ -55,8 +55,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
 from schemas.messages import JointState, Message, PoseSample, TwistSample, WrenchSample
@@ -95,22 +93,33 @@ class PayloadError(ValueError):
 
 
 # -- field helpers -----------------------------------------------------------------------------
+_FLOAT_ONLY = frozenset((float,))
+_NUMBERS = frozenset((float, int))
+
+
 def _floats(value: Any, what: str, length: int | None = None) -> list[float]:
-    """A JSON list of numbers (``null`` → empty list); ``length`` checked when given."""
+    """A JSON list of numbers (``null`` → empty list); ``length`` checked when given.
+
+    Checked by the set of element types (``bool`` is its own type, so ``true`` is no number)
+    and ``map``: the per-element Python of a generator costs more than the rest of a parse."""
     if value is None:
         out: list[float] = []
-    elif isinstance(value, list) and all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in value
-    ):
-        try:
-            out = [float(v) for v in value]
-        except OverflowError:
-            raise PayloadError(f"{what}: a number too large for a float") from None
+    elif isinstance(value, list):
+        kinds = set(map(type, value))
+        if kinds <= _FLOAT_ONLY:
+            out = list(value)
+        elif kinds <= _NUMBERS:
+            try:
+                out = list(map(float, value))
+            except OverflowError:
+                raise PayloadError(f"{what}: a number too large for a float") from None
+        else:
+            raise PayloadError(f"{what}: expected a list of numbers, got a list of other values")
     else:
         raise PayloadError(f"{what}: expected a list of numbers, got {type(value).__name__}")
     if length is not None and len(out) != length:
         raise PayloadError(f"{what}: expected {length} numbers, got {len(out)}")
-    if not all(math.isfinite(v) for v in out):
+    if not all(map(math.isfinite, out)):
         raise PayloadError(f"{what}: not finite")
     return out
 
@@ -237,15 +246,23 @@ def _cartesian_state_wrench(payload: Any) -> WrenchSample | None:
     rotation = _rotation(position.get("Rotation"))
     if not (_is_true(payload, "ForceIsValid") and _is_true(payload, "PositionIsValid")):
         return None
-    rt = np.asarray(rotation, dtype=np.float64).T
-    body_force = rt @ np.asarray(values[:3])
-    body_torque = rt @ np.asarray(values[3:])
     return WrenchSample(
         frame_id="body",
         device_time_s=_timestamp(payload),
-        force_n=[float(v) for v in body_force],
-        torque_nm=[float(v) for v in body_torque],
+        force_n=_transposed_times(rotation, values[0], values[1], values[2]),
+        torque_nm=_transposed_times(rotation, values[3], values[4], values[5]),
     )
+
+
+def _transposed_times(rotation: list[list[float]], x: float, y: float, z: float) -> list[float]:
+    """``Rᵀ · (x, y, z)`` for a row-major 3×3 ``rotation`` (scalar floats: one small product a
+    datagram, where numpy's set-up costs more than the arithmetic)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
+    return [
+        r00 * x + r10 * y + r20 * z,
+        r01 * x + r11 * y + r21 * z,
+        r02 * x + r12 * y + r22 * z,
+    ]
 
 
 def _not_serialised(payload: Any) -> None:
@@ -270,6 +287,24 @@ def parse_payload(command: str, payload: Any) -> Message | None:
         "body/jacobian": _not_serialised,
     }[command]
     return parser(payload)
+
+
+_DECODER = json.JSONDecoder()
+_JSON_SPACE = " \t\n\r"
+"""What JSON counts as whitespace (not every Unicode space)."""
+
+
+def _decode(datagram: bytes) -> Any:
+    """The one JSON value of a UTF-8 datagram, whitespace around it allowed; raises
+    ``ValueError`` (``UnicodeDecodeError``, ``json.JSONDecodeError``) otherwise. What
+    ``json.loads`` does, without its per-call encoding detection (3 µs a datagram, a third of
+    parsing a small one): the streamer sends UTF-8."""
+    text = datagram.decode("utf-8")
+    start = len(text) - len(text.lstrip(_JSON_SPACE)) if text[:1] in _JSON_SPACE else 0
+    value, end = _DECODER.raw_decode(text, start)
+    if end != len(text) and text[end:].strip(_JSON_SPACE):
+        raise json.JSONDecodeError("Extra data", text, end)
+    return value
 
 
 # -- the stateful datagram parser ----------------------------------------------------------------
@@ -318,29 +353,38 @@ class StreamerParser:
     def parse(self, datagram: bytes) -> ParseResult:
         """Parse one datagram (never raises: a failure of the parser itself costs this one
         datagram, counted as rejected and ``failed``, and is logged)."""
+        result = ParseResult()
+        self.parse_into(datagram, result)
+        return result
+
+    def parse_into(self, datagram: bytes, result: ParseResult) -> None:
+        """Parse one datagram, adding its messages and counts to ``result`` (one result for a
+        whole read's datagrams); never raises, as ``parse``. A datagram on which the parser
+        itself fails adds no messages."""
+        kept = len(result.messages)
         try:
-            return self._parse(datagram)
+            self._parse(datagram, result)
         except Exception:
             log.exception("sawSocketStreamer: parser failed on a %d-byte datagram", len(datagram))
-            return ParseResult(rejected=1, failed=1)
+            del result.messages[kept:]
+            result.rejected += 1
+            result.failed += 1
 
-    def _parse(self, datagram: bytes) -> ParseResult:
-        result = ParseResult()
+    def _parse(self, datagram: bytes, result: ParseResult) -> None:
         try:
-            decoded = json.loads(datagram)
+            decoded = _decode(datagram)
         except (ValueError, RecursionError):
             result.rejected += 1
-            return result
+            return
         if not isinstance(decoded, dict) or not decoded:
             result.rejected += 1
-            return result
+            return
         for command, payload in decoded.items():
             if command not in COMMAND_TOPICS:
                 result.ignored += 1
                 continue
             self.heard.add(command)
             self._parse_command(command, payload, result)
-        return result
 
     def _parse_command(self, command: str, payload: Any, result: ParseResult) -> None:
         try:

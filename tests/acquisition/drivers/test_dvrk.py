@@ -18,6 +18,7 @@ from acquisition.clock import HostClock
 from acquisition.drivers.base import Sample
 from acquisition.drivers.dvrk import DvrkDriver
 from acquisition.drivers.dvrk_codec import (
+    ParseResult,
     StreamerParser,
     parse_payload,
 )
@@ -160,12 +161,66 @@ def test_null_commands_are_not_provided_not_rejected(command: str) -> None:
         ("measured_cs", {"Force": [0] * 6, "Position": {"Rotation": [[0] * 3] * 3}}),
         ("measured_cs", {"Force": [0] * 6}),
         ("measured_js", {"Position": [1.0], "Timestamp": "now"}),
+        ("measured_js", {"Position": [1.0, True]}),
+        ("measured_js", {"Position": [1.0, "2"]}),
+        ("measured_js", {"Position": [1.0, None]}),
+        ("measured_js", {"Position": [1.0, [2.0]]}),
+        ("measured_js", {"Position": [1.0, 10**400]}),
+        ("measured_js", {"Position": [1.0, math.nan]}),
+        ("measured_js", {"Position": [1.0], "Velocity": [math.inf]}),
+        ("local/measured_cv", {"VelocityLinear": [1, 2, -math.inf], "VelocityAngular": [0] * 3}),
     ],
 )
 def test_malformed_payloads_are_rejected(command: str, payload: object) -> None:
     parser = StreamerParser()
     result = parser.parse(datagram(command, payload))
     assert result.rejected == 1 and not result.messages
+
+
+def test_integer_numbers_become_floats() -> None:
+    message = parse_payload("measured_js", {"Position": [1, 2.5], "Velocity": [0, 1]})
+    assert isinstance(message, JointState)
+    assert message.position == [1.0, 2.5] and message.velocity == [0.0, 1.0]
+    assert all(type(v) is float for v in (*message.position, *message.velocity))
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b'{"measured_js": {"Position": [1.0]}} {"x": 1}',  # two values
+        b'{"measured_js": {"Position": [1.0]}}x',  # trailing garbage
+        b'\xc2\xa0{"measured_js": {"Position": [1.0]}}',  # a non-JSON space before
+        b'\xff{"measured_js": {"Position": [1.0]}}',  # not UTF-8
+        b"",
+        b" \n",
+    ],
+)
+def test_datagrams_that_are_not_one_json_value_are_rejected(raw: bytes) -> None:
+    result = StreamerParser().parse(raw)
+    assert result.rejected == 1 and not result.messages
+
+
+def test_json_whitespace_around_the_value_is_allowed() -> None:
+    result = StreamerParser().parse(b' \t{"measured_js": {"Position": [1.0]}}\r\n')
+    assert result.rejected == 0 and len(result.messages) == 1
+
+
+def test_parse_into_gathers_a_read_and_drops_what_a_failed_datagram_gave(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    parser = StreamerParser()
+    result = ParseResult()
+    parser.parse_into(datagram("measured_js", {**JS, "Timestamp": 1.0}), result)
+    parser.parse_into(b"not json", result)
+
+    def broken(command: str, payload: object, into: ParseResult) -> None:
+        into.messages.append(("/x", JointState(device_time_s=None, name=[], position=[])))
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(parser, "_parse_command", broken)
+    parser.parse_into(datagram("measured_js", {**JS, "Timestamp": 1.005}), result)
+    assert [topic for topic, _ in result.messages] == [topics.PSM_MEASURED_JS]
+    assert result.rejected == 2 and result.failed == 1
 
 
 # -- the stateful parser --------------------------------------------------------------------------
