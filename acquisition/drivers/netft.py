@@ -38,16 +38,17 @@ from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
 from acquisition.drivers.rdt import (
     MAX_RATE_HZ,
+    STATUS_ERROR_BIT,
     CalInfoRequest,
     CalInfoResponse,
     NetFTConfig,
     RdtCommand,
     RdtDecodeError,
-    RdtRecord,
+    RdtFields,
     RdtRequest,
     force_scale_to_n,
     torque_scale_to_nm,
-    unpack_datagram,
+    unpack_fields,
 )
 from acquisition.drivers.sequence import UINT32, SequenceTracker
 from acquisition.drivers.udp import StampedReceiver
@@ -70,8 +71,8 @@ MAX_JUMP_COUNTS = MAX_RATE_HZ
 """Largest advance of either counter taken as the same stream: 1 s at the sensor's highest
 internal rate (``ft_sequence`` counts internal samples, which may outpace RDT records)."""
 
-_Held = tuple[RdtRecord, int]
-"""A record and its host receive time, UNIX ns, while the sequence trackers hold it."""
+_Held = tuple[RdtFields, int]
+"""A record's fields and its host receive time, UNIX ns, while the sequence trackers hold it."""
 
 XML_PATH = "/netftapi2.xml"
 SETTINGS_PATH = "/comm.cgi"
@@ -104,6 +105,8 @@ class NetFTDriver(Driver[NetFTSettings]):
         self._restarts = 0
         self._error_records = 0
         self._silent = False
+        self._sock_timeout: float | None = None
+        """The timeout last set on the socket (s; 0: non-blocking)."""
         self._opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
 
     # -- what it read ------------------------------------------------------------------------
@@ -322,10 +325,10 @@ class NetFTDriver(Driver[NetFTSettings]):
         if sock is None or receiver is None:
             return None
         try:
-            if wait_s > 0:
-                sock.settimeout(wait_s)
-            else:
-                sock.setblocking(False)
+            timeout = wait_s if wait_s > 0 else 0.0
+            if timeout != self._sock_timeout:  # a system call: not again for every datagram
+                sock.settimeout(timeout)
+                self._sock_timeout = timeout
             return receiver.recv(65536)
         except (BlockingIOError, TimeoutError, InterruptedError):
             return None
@@ -339,16 +342,19 @@ class NetFTDriver(Driver[NetFTSettings]):
         return min(stamps) if stamps else None
 
     def _recv(self, timeout_s: float) -> list[Sample | Frame]:
-        out: list[Sample | Frame] = []
+        out: list[Sample] = []
         end_s = time.monotonic() + max(0.0, timeout_s)
-        datagrams = 0
+        datagrams = received = rejected = dropped = 0
         self.backlog = False
         while True:
             if datagrams >= MAX_DATAGRAMS_PER_READ:
                 self.backlog = True  # stopped at the bound: more may be waiting
                 break
-            now = time.monotonic()
-            wait = 0.0 if out else min(end_s - now, self._silence_left_s(now))
+            if out:
+                wait = 0.0
+            else:
+                now = time.monotonic()
+                wait = min(end_s - now, self._silence_left_s(now))
             got = self._recv_datagram(wait)
             if got is None:
                 self._watch_silence(time.monotonic())
@@ -356,8 +362,13 @@ class NetFTDriver(Driver[NetFTSettings]):
                     break
                 continue
             datagrams += 1
-            out.extend(self.parse_datagram(*got))
-        return out
+            n, bad, missed = self._parse_into(got[0], got[1], out)
+            received += n
+            rejected += bad
+            dropped += missed
+        if received or rejected or dropped:
+            self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        return list(out)
 
     def _trackers(self, buffer_size: int) -> tuple[SequenceTracker[_Held], SequenceTracker[_Held]]:
         """Sequence trackers of ``ft_sequence`` (order, duplicates) and ``rdt_sequence`` (gaps).
@@ -395,44 +406,57 @@ class NetFTDriver(Driver[NetFTSettings]):
         while a jump awaits its verdict come out (with their own receive times) once the
         records after them confirm it, or count as rejected once they refute it."""
         out: list[Sample] = []
-        try:
-            records = unpack_datagram(data)
-        except RdtDecodeError:
-            self.counters.add(rejected=1)
-            return out
-        before = self._rejections()
-        dropped = 0
-        for record in records:
-            for checked in self._ft_track.push(record.ft_sequence, (record, host_time_ns)):
-                rdt = checked.item[0].rdt_sequence
-                for accepted in self._rdt_track.push(rdt, checked.item):
-                    dropped += accepted.missed
-                    r, received_ns = accepted.item
-                    if accepted.restart and accepted.advance < 0 and r.rdt_sequence:
-                        # A new RDT stream counts from 1: what came before its first record
-                        # was missed.
-                        dropped += min(r.rdt_sequence - 1, MAX_JUMP_COUNTS)
-                    out.append(self._sample(r, received_ns))
-        if out:
-            self._last_data_s = time.monotonic()
-            self._silent = False
-        rejected = self._rejections() - before
-        self.counters.add(received=len(out), rejected=rejected, dropped=dropped)
+        received, rejected, dropped = self._parse_into(data, host_time_ns, out)
+        self.counters.add(received=received, rejected=rejected, dropped=dropped)
         return out
 
-    def _sample(self, r: RdtRecord, host_time_ns: int) -> Sample:
-        c = r.counts
+    def _parse_into(
+        self, data: bytes, host_time_ns: int, out: list[Sample]
+    ) -> tuple[int, int, int]:
+        """``parse_datagram`` appending to ``out`` and returning (received, rejected, dropped)
+        for the caller to count, so a read of many datagrams updates the counters once.
+
+        Records stay the codec's field tuples (``unpack_fields``) through the sequence checks:
+        building an ``RdtRecord`` for each costs more than checking it."""
+        try:
+            records = unpack_fields(data)
+        except RdtDecodeError:
+            return 0, 1, 0
+        ft_push, rdt_push = self._ft_track.push, self._rdt_track.push
+        before = self._rejections()
+        dropped = 0
+        n = len(out)
+        for record in records:
+            for checked in ft_push(record[1], (record, host_time_ns)):
+                for accepted in rdt_push(checked.item[0][0], checked.item):
+                    fields, received_ns = accepted.item
+                    dropped += accepted.missed
+                    rdt_sequence = fields[0]
+                    if accepted.restart and accepted.advance < 0 and rdt_sequence:
+                        # A new RDT stream counts from 1: what came before its first record
+                        # was missed.
+                        dropped += min(rdt_sequence - 1, MAX_JUMP_COUNTS)
+                    out.append(self._sample(fields, received_ns))
+        received = len(out) - n
+        if received:
+            self._last_data_s = time.monotonic()
+            self._silent = False
+        return received, self._rejections() - before, dropped
+
+    def _sample(self, fields: RdtFields, host_time_ns: int) -> Sample:
+        rdt_sequence, ft_sequence, status, c0, c1, c2, c3, c4, c5 = fields
         fs, ts = self._force_scale, self._torque_scale
-        if r.is_error:
+        if status & STATUS_ERROR_BIT:
             self._error_records += 1
-        # Built without re-validation: every field comes typed from the struct codec.
-        message = WrenchSample.model_construct(
+        # Validated construction: pydantic-core checks these typed fields faster than
+        # model_construct copies them.
+        message = WrenchSample(
             frame_id="sensor",
-            device_time_s=r.ft_sequence / self._rate_hz,
-            force_n=[c[0] * fs, c[1] * fs, c[2] * fs],
-            torque_nm=[c[3] * ts, c[4] * ts, c[5] * ts],
-            rdt_sequence=r.rdt_sequence,
-            ft_sequence=r.ft_sequence,
-            status=r.status,
+            device_time_s=ft_sequence / self._rate_hz,
+            force_n=[c0 * fs, c1 * fs, c2 * fs],
+            torque_nm=[c3 * ts, c4 * ts, c5 * ts],
+            rdt_sequence=rdt_sequence,
+            ft_sequence=ft_sequence,
+            status=status,
         )
-        return Sample(FORCE, message, host_time_ns, r.rdt_sequence)
+        return Sample(FORCE, message, host_time_ns, rdt_sequence)

@@ -118,18 +118,29 @@ def pack_datagram(records: list[RdtRecord]) -> bytes:
     return b"".join(r.pack() for r in records)
 
 
-def unpack_datagram(data: bytes) -> list[RdtRecord]:
-    """Parse an RDT datagram: a non-empty multiple of 36 bytes, at most 40 records."""
+RdtFields = tuple[int, int, int, int, int, int, int, int, int]
+"""One record's fields as unpacked: rdt_sequence, ft_sequence, status, six counts."""
+
+
+def unpack_fields(data: bytes) -> list[RdtFields]:
+    """The records of an RDT datagram as field tuples (``RdtRecord.FORMAT`` order), checked as
+    ``unpack_datagram`` checks them: for a reader of thousands of records a second."""
     size = RdtRecord.SIZE
     if not data or len(data) % size:
         raise RdtDecodeError(f"RDT datagram: {len(data)} bytes, not a non-zero multiple of {size}")
     n = len(data) // size
     if n > MAX_BUFFER_SIZE:
         raise RdtDecodeError(f"RDT datagram: {n} records, more than {MAX_BUFFER_SIZE}")
-    out: list[RdtRecord] = []
-    for rdt, ft, status, *c in RdtRecord.FORMAT.iter_unpack(data):
-        out.append(RdtRecord(rdt, ft, status, (c[0], c[1], c[2], c[3], c[4], c[5])))
-    return out
+    fields: list[RdtFields] = list(RdtRecord.FORMAT.iter_unpack(data))
+    return fields
+
+
+def unpack_datagram(data: bytes) -> list[RdtRecord]:
+    """Parse an RDT datagram: a non-empty multiple of 36 bytes, at most 40 records."""
+    return [
+        RdtRecord(rdt, ft, status, (c[0], c[1], c[2], c[3], c[4], c[5]))
+        for rdt, ft, status, *c in unpack_fields(data)
+    ]
 
 
 # -- TCP 49151: READCALINFO ------------------------------------------------------------------

@@ -43,7 +43,7 @@ RECENT = 64
 MAX_MISSED = 1 << 31
 
 
-@dataclass
+@dataclass(slots=True)
 class Accepted(Generic[T]):
     """A record released to the stream and how many records the device skipped before it."""
 
@@ -166,6 +166,10 @@ class SequenceTracker(Generic[T]):
             return [Accepted(item)]
         d = self._advance(last, position)
         if 0 < d <= self.max_jump:
+            if self._line is None:  # the common case, inline: thousands of records a second
+                self._last = position
+                self._recent.append(position)
+                return [Accepted(item, self._missed(d) if d > self.step else 0, advance=d)]
             return self._follow(position, item, d)
         if d == 0 or position in self._recent:
             self.stats.stale += 1  # a duplicate of a released record

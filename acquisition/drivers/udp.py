@@ -25,6 +25,8 @@ _SO_TIMESTAMPNS: int | None = 35 if sys.platform.startswith("linux") else None
 ``socket`` module does not export it."""
 _TIMESPEC = struct.Struct("@ll")
 """``struct timespec``: seconds and nanoseconds, native longs."""
+_TIMESPEC_SIZE = _TIMESPEC.size
+_unpack_timespec = _TIMESPEC.unpack_from
 MAX_AGE_NS = 10_000_000_000
 """A kernel stamp older than this (10 s) is not trusted."""
 OFFSET_RENEW_S = 1.0
@@ -49,12 +51,13 @@ class StampedReceiver:
         """Whether the last datagram read kept the kernel's stamp (not its read time)."""
         self._ancillary = socket.CMSG_SPACE(_TIMESPEC.size)
         self._offset_ns = 0
-        self._offset_due_s = 0.0
+        self._offset_due_ns = 0
         self._last_ns = 0
 
-    def _wall_to_host_ns(self) -> int:
-        """Wall clock minus host clock (ns), from the tightest of three paired readings."""
-        if time.monotonic() >= self._offset_due_s:
+    def _wall_to_host_ns(self, now_ns: int) -> int:
+        """Wall clock minus host clock (ns), from the tightest of three paired readings, measured
+        again once ``OFFSET_RENEW_S`` has passed since the last time (``now_ns``: host clock)."""
+        if now_ns >= self._offset_due_ns:
             spread = -1
             for _ in range(3):
                 w1 = time.time_ns()
@@ -62,7 +65,7 @@ class StampedReceiver:
                 w2 = time.time_ns()
                 if spread < 0 or w2 - w1 < spread:
                     spread, self._offset_ns = w2 - w1, (w1 + w2) // 2 - h
-            self._offset_due_s = time.monotonic() + OFFSET_RENEW_S
+            self._offset_due_ns = self.clock.now_ns() + int(OFFSET_RENEW_S * 1e9)
         return self._offset_ns
 
     def recv(self, bufsize: int) -> tuple[bytes, int]:
@@ -76,10 +79,9 @@ class StampedReceiver:
         self.last_from_kernel = False
         for level, kind, payload in ancillary:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
-                if len(payload) >= _TIMESPEC.size:
-                    seconds, nanoseconds = _TIMESPEC.unpack_from(payload)
-                    wall = seconds * 1_000_000_000 + nanoseconds
-                    arrived = wall - self._wall_to_host_ns()
+                if len(payload) >= _TIMESPEC_SIZE:
+                    seconds, nanoseconds = _unpack_timespec(payload)
+                    arrived = seconds * 1_000_000_000 + nanoseconds - self._wall_to_host_ns(now_ns)
                     if now_ns - MAX_AGE_NS <= arrived <= now_ns:
                         stamp = arrived
                         self.last_from_kernel = True

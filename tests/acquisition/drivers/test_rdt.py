@@ -25,6 +25,7 @@ from acquisition.drivers.rdt import (
     pack_datagram,
     torque_scale_to_nm,
     unpack_datagram,
+    unpack_fields,
 )
 
 u16 = st.integers(0, 2**16 - 1)
@@ -81,6 +82,10 @@ def test_datagram_round_trips(batch: list[RdtRecord]) -> None:
     data = pack_datagram(batch)
     assert len(data) == 36 * len(batch)
     assert unpack_datagram(data) == batch
+    # The reader's form: the same records as field tuples, in wire order.
+    assert unpack_fields(data) == [
+        (r.rdt_sequence, r.ft_sequence, r.status, *r.counts) for r in batch
+    ]
 
 
 @pytest.mark.parametrize("size", [0, 8, 35, 37, 71, 36 * 41])
