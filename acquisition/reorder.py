@@ -3,7 +3,7 @@
 Messages reach the recorder's writer out of log-time order: a camera frame is stamped when it
 arrives but written only after an encoder has turned it into PNG (tens of ms later), and each
 reader hands over its samples in batches. The writer therefore holds what it drains in a
-``ReorderBuffer`` (a heap by log time) and writes only messages older than a *watermark*: the
+``ReorderBuffer`` (sorted by log time) and writes only messages older than a *watermark*: the
 oldest log time that may still come. Every producer keeps a floor under what it can still
 deliver (a reader: the host time at which its current read began, since every sample it parses
 is stamped later; a frame still being encoded: its own stamp, in ``InFlight``), and the
@@ -18,35 +18,56 @@ written, at once, and counted in ``late``.
 
 from __future__ import annotations
 
-import heapq
 import threading
+from bisect import bisect_left
 from collections import Counter
+from collections.abc import Iterable
+from operator import itemgetter
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
 
+_LOG_TIME = itemgetter(0)
+
 
 class ReorderBuffer(Generic[T]):
-    """Items by log time (UNIX ns), released in order once below a watermark."""
+    """Items by log time (UNIX ns), released in order once below a watermark.
+
+    Held as one list of ``(log_time_ns, item)``, sorted again (stably: equal times leave in the
+    order they came) only when a release follows new items. The items come in a few runs
+    already in order (each reader's batch), which the sort merges in C; a heap would cost two
+    Python-level calls an item instead."""
 
     def __init__(self, limit_ns: int) -> None:
         self.limit_ns = limit_ns
         """Longest an item is held for a slower producer (ns)."""
-        self._heap: list[tuple[int, int, T]] = []
-        self._n = 0
+        self._held: list[tuple[int, T]] = []
+        self._sorted = True
         self.last_released_ns: int | None = None
         self.late = 0
         """Items pushed below the log time already released (written out of order)."""
 
     def __len__(self) -> int:
-        return len(self._heap)
+        return len(self._held)
 
     def push(self, log_time_ns: int, item: T) -> None:
         """Hold ``item`` until the watermark passes ``log_time_ns``."""
         if self.last_released_ns is not None and log_time_ns < self.last_released_ns:
             self.late += 1
-        heapq.heappush(self._heap, (log_time_ns, self._n, item))
-        self._n += 1
+        self._held.append((log_time_ns, item))
+        self._sorted = False
+
+    def extend(self, items: Iterable[tuple[int, T]]) -> None:
+        """``push`` each ``(log_time_ns, item)`` of ``items``, in their order."""
+        held = self._held
+        first = len(held)
+        held.extend(items)
+        if len(held) == first:
+            return
+        self._sorted = False
+        last = self.last_released_ns
+        if last is not None and min(held[first:], key=_LOG_TIME)[0] < last:
+            self.late += sum(1 for t, _ in held[first:] if t < last)
 
     def release(self, floor_ns: int | None, now_ns: int) -> list[tuple[int, T]]:
         """Items older than the watermark, oldest first: ``floor_ns`` (the lowest log time any
@@ -64,15 +85,23 @@ class ReorderBuffer(Generic[T]):
         return self._pop_below(None)
 
     def _pop_below(self, watermark: int | None) -> list[tuple[int, T]]:
-        heap = self._heap
-        out: list[tuple[int, T]] = []
-        while heap and (watermark is None or heap[0][0] < watermark):
-            t, _, item = heapq.heappop(heap)
-            out.append((t, item))
-        if out:
-            last = out[-1][0]
-            if self.last_released_ns is None or last > self.last_released_ns:
-                self.last_released_ns = last
+        held = self._held
+        if not held:
+            return []
+        if not self._sorted:
+            held.sort(key=_LOG_TIME)
+            self._sorted = True
+        if watermark is None:
+            out, self._held = held, []
+        else:
+            n = bisect_left(held, watermark, key=_LOG_TIME)
+            if not n:
+                return []
+            out = held[:n]
+            del held[:n]
+        last = out[-1][0]
+        if self.last_released_ns is None or last > self.last_released_ns:
+            self.last_released_ns = last
         return out
 
 

@@ -162,8 +162,7 @@ class WriteLoop:
                 self._inflight.remove(t)  # now held here, under the watermark's care
                 held.push(t, (stream, payload))
             else:
-                for sample in payload:
-                    held.push(sample.host_time_ns, (stream, sample))
+                held.extend([(sample.host_time_ns, (stream, sample)) for sample in payload])
 
     def _fail(self, exc: SessionWriteError) -> None:
         if self.error is None:
@@ -195,17 +194,30 @@ class WriteLoop:
 
     def _write_released(self, writer: SessionWriter, released: list[tuple[int, Held]]) -> None:
         """Write what the reorder buffer released, in its (log-time) order; after a write
-        error only the pending counts move."""
+        error only the pending counts move. Device samples, nearly all of it, take a short
+        path: no dispatch on the payload's type, counted per topic once per call."""
         done: dict[str, int] = {}
+        topics_done: dict[str, int] = {}
+        write, subs = writer.write, self._subs
         for log_ns, (stream, payload) in released:
             if stream is not None:
                 done[stream.role] = done.get(stream.role, 0) + 1
             if self.error is not None:
                 continue
             try:
-                self._write_one(writer, log_ns, payload)
+                if type(payload) is Sample:
+                    topic = payload.topic
+                    write(topic, payload.message, log_ns, payload.sequence)
+                    topics_done[topic] = topics_done.get(topic, 0) + 1
+                    if subs:
+                        self._offer([payload])
+                else:
+                    self._write_one(writer, log_ns, payload)
             except SessionWriteError as exc:
                 self._fail(exc)
+        written = self.written
+        for topic, n in topics_done.items():
+            written[topic] = written.get(topic, 0) + n
         for role, n in done.items():
             self._streams[role].add_pending(-n)
 

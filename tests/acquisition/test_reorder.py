@@ -44,6 +44,19 @@ def test_the_hold_is_capped_and_what_comes_later_is_counted_late() -> None:
     assert [x for _, x in buf.drain()] == ["straggler", "new"]
 
 
+def test_batches_merge_in_log_time_order_equal_times_first_come_first_out() -> None:
+    buf: ReorderBuffer[str] = ReorderBuffer(limit_ns=500 * MS)
+    buf.extend([(10 * MS, "a1"), (30 * MS, "a3"), (50 * MS, "a5")])  # one reader's batch
+    buf.extend([(20 * MS, "b2"), (30 * MS, "b3"), (40 * MS, "b4")])  # another's
+    buf.push(30 * MS, "c3")
+    buf.extend([])
+    assert [x for _, x in buf.release(45 * MS, 100 * MS)] == ["a1", "b2", "a3", "b3", "c3", "b4"]
+    buf.extend([(60 * MS, "a6"), (5 * MS, "late"), (45 * MS, "b45")])
+    assert buf.late == 1  # only the one below what was already written (40 ms)
+    assert [t for t, _ in buf.drain()] == [5 * MS, 45 * MS, 50 * MS, 60 * MS]
+    assert len(buf) == 0 and buf.drain() == []
+
+
 def test_in_flight_is_a_multiset_of_log_times() -> None:
     frames = InFlight()
     assert frames.oldest() is None
