@@ -55,6 +55,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import orjson
+
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
 from schemas.messages import JointState, Message, PoseSample, TwistSample, WrenchSample
@@ -296,9 +298,23 @@ _JSON_SPACE = " \t\n\r"
 
 def _decode(datagram: bytes) -> Any:
     """The one JSON value of a UTF-8 datagram, whitespace around it allowed; raises
-    ``ValueError`` (``UnicodeDecodeError``, ``json.JSONDecodeError``) otherwise. What
-    ``json.loads`` does, without its per-call encoding detection (3 µs a datagram, a third of
-    parsing a small one): the streamer sends UTF-8."""
+    ``ValueError`` (``UnicodeDecodeError``, ``json.JSONDecodeError``) or ``RecursionError``
+    otherwise.
+
+    ``orjson`` decodes the datagrams a streamer sends about 4 times faster than the standard
+    library (most of a datagram's parse: some 40 floats). It is strict RFC 8259, so what it
+    refuses goes to ``_decode_standard``, which decides as ``json.loads`` always did: ``NaN``
+    and ``Infinity`` literals, integers beyond 64 bits and lone surrogates are read there (and
+    the number checks reject a payload's non-finite or too large values, one command at a
+    time), everything else it refuses too."""
+    try:
+        return orjson.loads(datagram)
+    except orjson.JSONDecodeError:
+        return _decode_standard(datagram)
+
+
+def _decode_standard(datagram: bytes) -> Any:
+    """``json.loads`` of UTF-8 bytes, without its per-call encoding detection."""
     text = datagram.decode("utf-8")
     start = len(text) - len(text.lstrip(_JSON_SPACE)) if text[:1] in _JSON_SPACE else 0
     value, end = _DECODER.raw_decode(text, start)

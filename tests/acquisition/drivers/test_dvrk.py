@@ -200,6 +200,26 @@ def test_datagrams_that_are_not_one_json_value_are_rejected(raw: bytes) -> None:
     assert result.rejected == 1 and not result.messages
 
 
+def test_what_strict_json_refuses_is_decided_per_command_as_before() -> None:
+    """``NaN``, ``Infinity``, integers past 64 bits, a lone surrogate: not RFC 8259, yet a
+    packed datagram keeps its other commands; only the command whose values they are goes."""
+    good = json.dumps({"measured_js": {**JS, "Timestamp": 1.0}})[1:-1]
+    for bad in (
+        '"setpoint_js": {"Position": [NaN]}',
+        '"setpoint_js": {"Position": [-Infinity]}',
+        '"setpoint_js": {"Position": [1' + "0" * 400 + "]}",
+        '"setpoint_js": {"Position": [1.0], "Name": ["\\ud800"], "Timestamp": "x"}',
+    ):
+        result = StreamerParser().parse(("{" + good + ", " + bad + "}").encode())
+        assert result.rejected == 1, bad
+        assert [topic for topic, _ in result.messages] == [topics.PSM_MEASURED_JS], bad
+    # An integer past 64 bits that a float holds is a number like any other.
+    result = StreamerParser().parse(b'{"measured_js": {"Position": [1' + b"0" * 30 + b"]}}")
+    assert result.rejected == 0
+    ((_, message),) = result.messages
+    assert isinstance(message, JointState) and message.position == [1e30]
+
+
 def test_json_whitespace_around_the_value_is_allowed() -> None:
     result = StreamerParser().parse(b' \t{"measured_js": {"Position": [1.0]}}\r\n')
     assert result.rejected == 0 and len(result.messages) == 1
