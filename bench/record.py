@@ -209,6 +209,11 @@ def whole_rig(seconds: float, floor_msg_s: float, encoding: str = "png") -> None
         f"     camera reader (renders in the fake) {cam_cpu:.1f} s, encoders {enc_cpu:.1f} s, "
         f"writer {wr_cpu:.1f} s, other readers {rec_cpu - cam_cpu - enc_cpu - wr_cpu:.1f} s"
     )
+    received = {s.stream: s.received for s in result.streams}
+    for role in ("force_sensor", "psm"):
+        cpu = threads.cpu_s(f"recorder-reader-{role}")
+        n = max(received.get(role, 0), 1)
+        print(f"       reader {role}: {cpu:.2f} s = {1e6 * cpu / n:.1f} us per message")
     print(
         f"   floor per frame: render {1e3 * render_s:.1f} ms + {encoding} {1e3 * encode_s:.1f} ms; "
         f"recorder per frame (camera reader + encoders) "

@@ -63,10 +63,12 @@ CALIBRATION_TIMEOUT_S = 1.0
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 """UDP receive buffer asked of the OS: about 0.5 s of 7 kHz real-time datagrams."""
 MAX_DATAGRAMS_PER_READ = 256
-BATCH_WAIT_S = 0.01
-"""Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): 10 to
-70 records a wake-up at 1-7 kHz instead of one; the 4 MB receive buffer holds far more, and
-each datagram keeps its kernel arrival time (``acquisition.drivers.udp``)."""
+BATCH_WAIT_S = 0.02
+"""Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): 20 to
+140 records a wake-up at 1-7 kHz instead of one (a wake-up costs the reader some 60 us of CPU
+besides its datagrams on a busy host, as much as 4 records); the 4 MB receive buffer holds far
+more, each datagram keeps its kernel arrival time (``acquisition.drivers.udp``), and the
+writer's watermark waits as long for the dVRK's reads and longer for the camera's encoders."""
 MAX_JUMP_COUNTS = MAX_RATE_HZ
 """Largest advance of either counter taken as the same stream: 1 s at the sensor's highest
 internal rate (``ft_sequence`` counts internal samples, which may outpace RDT records)."""
@@ -338,7 +340,10 @@ class NetFTDriver(Driver[NetFTSettings]):
 
     def held_since_ns(self) -> int | None:
         """The oldest receive stamp of records a sequence tracker holds for a jump's verdict."""
-        stamps = [ns for _, ns in (*self._ft_track.held, *self._rdt_track.held)]
+        ft, rdt = self._ft_track, self._rdt_track
+        if not ft.pending and not rdt.pending:  # nearly always: asked after every read
+            return None
+        stamps = [ns for _, ns in (*ft.held, *rdt.held)]
         return min(stamps) if stamps else None
 
     def _recv(self, timeout_s: float) -> list[Sample | Frame]:
