@@ -314,8 +314,9 @@ def _decode(datagram: bytes) -> Any:
 
 
 def _decode_standard(datagram: bytes) -> Any:
-    """``json.loads`` of UTF-8 bytes, without its per-call encoding detection."""
-    text = datagram.decode("utf-8")
+    """``json.loads`` of UTF-8 bytes (a leading byte-order mark allowed, as there), without its
+    per-call encoding detection."""
+    text = datagram.decode("utf-8-sig")
     start = len(text) - len(text.lstrip(_JSON_SPACE)) if text[:1] in _JSON_SPACE else 0
     value, end = _DECODER.raw_decode(text, start)
     if end != len(text) and text[end:].strip(_JSON_SPACE):

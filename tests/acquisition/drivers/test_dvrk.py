@@ -220,8 +220,15 @@ def test_what_strict_json_refuses_is_decided_per_command_as_before() -> None:
     assert isinstance(message, JointState) and message.position == [1e30]
 
 
-def test_json_whitespace_around_the_value_is_allowed() -> None:
-    result = StreamerParser().parse(b' \t{"measured_js": {"Position": [1.0]}}\r\n')
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b' \t{"measured_js": {"Position": [1.0]}}\r\n',
+        b'\xef\xbb\xbf{"measured_js": {"Position": [1.0]}}',  # a UTF-8 byte-order mark
+    ],
+)
+def test_json_whitespace_around_the_value_is_allowed(raw: bytes) -> None:
+    result = StreamerParser().parse(raw)
     assert result.rejected == 0 and len(result.messages) == 1
 
 
