@@ -272,23 +272,33 @@ def _not_serialised(payload: Any) -> None:
     return None
 
 
+def _psm_joint_state(payload: Any) -> JointState:
+    return _joint_state(payload, topics.PSM_JOINT_NAMES)
+
+
+def _jaw_joint_state(payload: Any) -> JointState:
+    return _joint_state(payload, topics.JAW_JOINT_NAMES)
+
+
+_PARSERS: dict[str, Callable[[Any], Message | None]] = {
+    "measured_js": _psm_joint_state,
+    "setpoint_js": _psm_joint_state,
+    "jaw/measured_js": _jaw_joint_state,
+    "jaw/setpoint_js": _jaw_joint_state,
+    "measured_cp": _pose,
+    "local/measured_cv": _twist,
+    "body/measured_cf": _not_serialised,
+    "measured_cs": _cartesian_state_wrench,
+    "body/jacobian": _not_serialised,
+}
+"""The payload parser of each known command."""
+
+
 def parse_payload(command: str, payload: Any) -> Message | None:
     """The message of one known command's payload; ``None`` if it provides nothing (``null``,
     a command the streamer never fills, or a wrench flagged invalid). Raises ``PayloadError``
     for a malformed payload, ``KeyError`` for a command this driver does not use."""
-    parser: Callable[[Any], Message | None]
-    if command in ("measured_js", "setpoint_js"):
-        return _joint_state(payload, topics.PSM_JOINT_NAMES)
-    if command in ("jaw/measured_js", "jaw/setpoint_js"):
-        return _joint_state(payload, topics.JAW_JOINT_NAMES)
-    parser = {
-        "measured_cp": _pose,
-        "local/measured_cv": _twist,
-        "body/measured_cf": _not_serialised,
-        "measured_cs": _cartesian_state_wrench,
-        "body/jacobian": _not_serialised,
-    }[command]
-    return parser(payload)
+    return _PARSERS[command](payload)
 
 
 _DECODER = json.JSONDecoder()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
@@ -18,7 +19,9 @@ from acquisition.clock import HostClock
 from acquisition.drivers.base import Sample
 from acquisition.drivers.dvrk import DvrkDriver
 from acquisition.drivers.dvrk_codec import (
+    COMMAND_TOPICS,
     ParseResult,
+    PayloadError,
     StreamerParser,
     parse_payload,
 )
@@ -175,6 +178,14 @@ def test_malformed_payloads_are_rejected(command: str, payload: object) -> None:
     parser = StreamerParser()
     result = parser.parse(datagram(command, payload))
     assert result.rejected == 1 and not result.messages
+
+
+@pytest.mark.parametrize("command", sorted(COMMAND_TOPICS))
+def test_every_known_command_has_a_payload_parser(command: str) -> None:
+    with contextlib.suppress(PayloadError):  # a KeyError would mean no parser
+        parse_payload(command, None)
+    with pytest.raises(KeyError):
+        parse_payload("measured_jp", None)
 
 
 def test_integer_numbers_become_floats() -> None:
