@@ -427,13 +427,24 @@ class NetFTDriver(Driver[NetFTSettings]):
             records = unpack_fields(data)
         except RdtDecodeError:
             return 0, 1, 0
-        ft_push, rdt_push = self._ft_track.push, self._rdt_track.push
+        ft_track, rdt_track = self._ft_track, self._rdt_track
+        ft_push, rdt_push = ft_track.push, rdt_track.push
         before = self._rejections()
         dropped = 0
         n = len(out)
         for record in records:
-            for checked in ft_push(record[1], (record, host_time_ns)):
-                for accepted in rdt_push(checked.item[0][0], checked.item):
+            # The next record of both counters (nearly always): no held line to consult.
+            if ft_track.follow(record[1]) is not None:
+                missed = rdt_track.follow(record[0])
+                if missed is not None:
+                    dropped += missed
+                    out.append(self._sample(record, host_time_ns))
+                    continue
+                checked_items = [(record, host_time_ns)]
+            else:
+                checked_items = [a.item for a in ft_push(record[1], (record, host_time_ns))]
+            for item in checked_items:
+                for accepted in rdt_push(item[0][0], item):
                     fields, received_ns = accepted.item
                     dropped += accepted.missed
                     rdt_sequence = fields[0]

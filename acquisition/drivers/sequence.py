@@ -153,6 +153,21 @@ class SequenceTracker(Generic[T]):
             return 0
         return min(MAX_MISSED, round(periods) - 1)
 
+    def follow(self, position: float) -> int | None:
+        """The common case of ``push`` without its bookkeeping: if the record continues the
+        current line (nothing held, an advance of at most ``max_jump``), release its position
+        and return how many records were skipped before it; otherwise change nothing and
+        return None, and ``push`` decides. For a reader of thousands of records a second."""
+        last = self._last
+        if last is None or self._line is not None or not math.isfinite(position):
+            return None
+        d = self._advance(last, position)
+        if not 0 < d <= self.max_jump:
+            return None
+        self._last = position
+        self._recent.append(position)
+        return self._missed(d) if d > self.step else 0
+
     def push(self, position: float, item: T) -> list[Accepted[T]]:
         """Offer one record; return the records released by it (maybe none, maybe several).
 

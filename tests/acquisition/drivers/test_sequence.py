@@ -47,6 +47,20 @@ def test_a_uint32_counter_wraps_without_a_jump() -> None:
     assert [a.missed for a in t.push(5, 5)] == [1]
 
 
+def test_follow_takes_only_the_common_next_record_and_leaves_the_rest_to_push() -> None:
+    t = tracker()
+    assert t.follow(1) is None and t.last is None  # the first record: push decides
+    feed(t, [1])
+    assert t.follow(2) == 0 and t.follow(5) == 2 and t.last == 5  # 3 and 4 skipped
+    assert t.follow(5) is None and t.follow(4) is None  # a duplicate, a late one
+    assert t.follow(10**9) is None and t.follow(float("nan")) is None  # a jump, not a number
+    assert t.last == 5 and t.stats.stale == t.stats.outliers == 0  # nothing decided
+    assert t.push(10**9, 10**9) == []  # held now: while a jump awaits, push decides
+    assert t.follow(6) is None
+    assert feed(t, [6]) == [6] and t.stats.outliers == 1
+    assert t.follow(7) == 0  # and on it goes
+
+
 def test_duplicates_and_late_records_are_stale() -> None:
     t = tracker()
     assert feed(t, [1, 2, 2, 1, 3]) == [1, 2, 3]
