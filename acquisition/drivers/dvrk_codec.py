@@ -429,6 +429,11 @@ class StreamerParser:
             result.messages.append((COMMAND_TOPICS[command], message))
             return
         tracker = self.tracker(command)
+        missed = tracker.follow(device_time)
+        if missed is not None:  # the next period of this command: nearly always
+            result.dropped += missed
+            result.messages.append((COMMAND_TOPICS[command], message))
+            return
         stats = tracker.stats
         before = stats.stale + stats.outliers
         released = tracker.push(device_time, message)
