@@ -25,12 +25,15 @@ import socket
 import time
 from collections.abc import Sequence
 
-import numpy as np
-
 from acquisition import kinematics
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Driver, Frame, Sample, register_driver
-from acquisition.drivers.dvrk_codec import COMMAND_TOPICS, NOT_SERIALISED, StreamerParser
+from acquisition.drivers.dvrk_codec import (
+    COMMAND_TOPICS,
+    NOT_SERIALISED,
+    ParseResult,
+    StreamerParser,
+)
 from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
@@ -45,7 +48,7 @@ MAX_DATAGRAM_BYTES = 65536
 #: Kernel receive buffer asked for, so a busy host does not drop a burst (bytes).
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 #: Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): at
-#: 200 Hz × 8 commands, about 30 datagrams and 4 Jacobians (computed together) a wake-up
+#: 200 Hz × 8 commands, about 30 datagrams and 4 Jacobians a wake-up
 #: instead of one. Datagrams keep their kernel arrival times (``acquisition.drivers.udp``).
 BATCH_WAIT_S = 0.02
 
@@ -191,23 +194,21 @@ class DvrkDriver(Driver[DvrkSettings]):
         return self._jacobians_of([state])[0]
 
     def _jacobians_of(self, states: Sequence[JointState]) -> list[Jacobian | None]:
-        """The body Jacobians of a batch of joint states (one vectorised evaluation: numpy's
-        per-call overhead, not the arithmetic, is most of the cost of one)."""
+        """The body Jacobians of a batch of joint states (``None`` where the state has not 6
+        joints or no tool is configured), each computed with scalar floats: a read holds about
+        4 states, too few for numpy's per-call overhead to pay off."""
+        kin = self.kinematics
         out: list[Jacobian | None] = [None] * len(states)
-        if self.kinematics is None:
+        if kin is None:
             return out
-        six = [i for i, state in enumerate(states) if len(state.position) == 6]
-        if not six:
-            return out
-        q = np.asarray([states[i].position for i in six], dtype=np.float64)
-        jacs = kinematics.body_jacobian(self.kinematics, q).reshape(len(six), 36).tolist()
-        for i, data in zip(six, jacs, strict=True):
-            state = states[i]
+        for i, state in enumerate(states):
+            if len(state.position) != 6:
+                continue
             out[i] = Jacobian(
                 device_time_s=state.device_time_s,
                 rows=6,
                 cols=6,
-                data=data,
+                data=kinematics.body_jacobian_one(kin, state.position),
                 valid=state.valid,
             )
         return out
@@ -221,7 +222,8 @@ class DvrkDriver(Driver[DvrkSettings]):
             return []
         out: list[Sample | Frame] = []
         states: list[tuple[JointState, int]] = []
-        received = rejected = dropped = 0
+        result = ParseResult()  # the whole read's messages and counts
+        parse_into, stamped, messages = self.parser.parse_into, self._stamped, result.messages
         self.backlog = True  # unless the socket is found empty below
         for _ in range(1024):  # drain what is queued, bounded so a flood cannot starve stop
             try:
@@ -230,25 +232,24 @@ class DvrkDriver(Driver[DvrkSettings]):
                 self.backlog = False
                 break
             except OSError:
-                rejected += 1
+                result.rejected += 1
                 self.backlog = False
                 break
-            result = self.parser.parse(datagram)
-            rejected += result.rejected
-            dropped += result.dropped
-            self.ignored += result.ignored
-            for topic, message in result.messages:
+            first = len(messages)
+            parse_into(datagram, result)
+            for topic, message in messages[first:]:
                 if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
                     states.append((message, host_ns))
-                out.append(self._stamped(topic, message, host_ns))
-            received += len(result.messages)
+                out.append(stamped(topic, message, host_ns))
+        received = len(messages)
         if states:  # the Jacobians of the batch, each stamped like its measured_js
             jacobians = self._jacobians_of([state for state, _ in states])
             for (_, host_ns), jacobian in zip(states, jacobians, strict=True):
                 if jacobian is not None:
-                    out.append(self._stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
+                    out.append(stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
                     received += 1
-        self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        self.ignored += result.ignored
+        self.counters.add(received=received, rejected=result.rejected, dropped=result.dropped)
         return out
 
     def _stamped(self, topic: str, message: Message, host_ns: int) -> Sample:

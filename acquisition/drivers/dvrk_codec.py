@@ -55,7 +55,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+import orjson
 
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
@@ -95,22 +95,33 @@ class PayloadError(ValueError):
 
 
 # -- field helpers -----------------------------------------------------------------------------
+_FLOAT_ONLY = frozenset((float,))
+_NUMBERS = frozenset((float, int))
+
+
 def _floats(value: Any, what: str, length: int | None = None) -> list[float]:
-    """A JSON list of numbers (``null`` → empty list); ``length`` checked when given."""
+    """A JSON list of numbers (``null`` → empty list); ``length`` checked when given.
+
+    Checked by the set of element types (``bool`` is its own type, so ``true`` is no number)
+    and ``map``: the per-element Python of a generator costs more than the rest of a parse."""
     if value is None:
         out: list[float] = []
-    elif isinstance(value, list) and all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in value
-    ):
-        try:
-            out = [float(v) for v in value]
-        except OverflowError:
-            raise PayloadError(f"{what}: a number too large for a float") from None
+    elif isinstance(value, list):
+        kinds = set(map(type, value))
+        if kinds <= _FLOAT_ONLY:
+            out = list(value)
+        elif kinds <= _NUMBERS:
+            try:
+                out = list(map(float, value))
+            except OverflowError:
+                raise PayloadError(f"{what}: a number too large for a float") from None
+        else:
+            raise PayloadError(f"{what}: expected a list of numbers, got a list of other values")
     else:
         raise PayloadError(f"{what}: expected a list of numbers, got {type(value).__name__}")
     if length is not None and len(out) != length:
         raise PayloadError(f"{what}: expected {length} numbers, got {len(out)}")
-    if not all(math.isfinite(v) for v in out):
+    if not all(map(math.isfinite, out)):
         raise PayloadError(f"{what}: not finite")
     return out
 
@@ -237,15 +248,23 @@ def _cartesian_state_wrench(payload: Any) -> WrenchSample | None:
     rotation = _rotation(position.get("Rotation"))
     if not (_is_true(payload, "ForceIsValid") and _is_true(payload, "PositionIsValid")):
         return None
-    rt = np.asarray(rotation, dtype=np.float64).T
-    body_force = rt @ np.asarray(values[:3])
-    body_torque = rt @ np.asarray(values[3:])
     return WrenchSample(
         frame_id="body",
         device_time_s=_timestamp(payload),
-        force_n=[float(v) for v in body_force],
-        torque_nm=[float(v) for v in body_torque],
+        force_n=_transposed_times(rotation, values[0], values[1], values[2]),
+        torque_nm=_transposed_times(rotation, values[3], values[4], values[5]),
     )
+
+
+def _transposed_times(rotation: list[list[float]], x: float, y: float, z: float) -> list[float]:
+    """``Rᵀ · (x, y, z)`` for a row-major 3×3 ``rotation`` (scalar floats: one small product a
+    datagram, where numpy's set-up costs more than the arithmetic)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
+    return [
+        r00 * x + r10 * y + r20 * z,
+        r01 * x + r11 * y + r21 * z,
+        r02 * x + r12 * y + r22 * z,
+    ]
 
 
 def _not_serialised(payload: Any) -> None:
@@ -253,23 +272,66 @@ def _not_serialised(payload: Any) -> None:
     return None
 
 
+def _psm_joint_state(payload: Any) -> JointState:
+    return _joint_state(payload, topics.PSM_JOINT_NAMES)
+
+
+def _jaw_joint_state(payload: Any) -> JointState:
+    return _joint_state(payload, topics.JAW_JOINT_NAMES)
+
+
+_PARSERS: dict[str, Callable[[Any], Message | None]] = {
+    "measured_js": _psm_joint_state,
+    "setpoint_js": _psm_joint_state,
+    "jaw/measured_js": _jaw_joint_state,
+    "jaw/setpoint_js": _jaw_joint_state,
+    "measured_cp": _pose,
+    "local/measured_cv": _twist,
+    "body/measured_cf": _not_serialised,
+    "measured_cs": _cartesian_state_wrench,
+    "body/jacobian": _not_serialised,
+}
+"""The payload parser of each known command."""
+
+
 def parse_payload(command: str, payload: Any) -> Message | None:
     """The message of one known command's payload; ``None`` if it provides nothing (``null``,
     a command the streamer never fills, or a wrench flagged invalid). Raises ``PayloadError``
     for a malformed payload, ``KeyError`` for a command this driver does not use."""
-    parser: Callable[[Any], Message | None]
-    if command in ("measured_js", "setpoint_js"):
-        return _joint_state(payload, topics.PSM_JOINT_NAMES)
-    if command in ("jaw/measured_js", "jaw/setpoint_js"):
-        return _joint_state(payload, topics.JAW_JOINT_NAMES)
-    parser = {
-        "measured_cp": _pose,
-        "local/measured_cv": _twist,
-        "body/measured_cf": _not_serialised,
-        "measured_cs": _cartesian_state_wrench,
-        "body/jacobian": _not_serialised,
-    }[command]
-    return parser(payload)
+    return _PARSERS[command](payload)
+
+
+_DECODER = json.JSONDecoder()
+_JSON_SPACE = " \t\n\r"
+"""What JSON counts as whitespace (not every Unicode space)."""
+
+
+def _decode(datagram: bytes) -> Any:
+    """The one JSON value of a UTF-8 datagram, whitespace around it allowed; raises
+    ``ValueError`` (``UnicodeDecodeError``, ``json.JSONDecodeError``) or ``RecursionError``
+    otherwise.
+
+    ``orjson`` decodes the datagrams a streamer sends about 4 times faster than the standard
+    library (most of a datagram's parse: some 40 floats). It is strict RFC 8259, so what it
+    refuses goes to ``_decode_standard``, which decides as ``json.loads`` always did: ``NaN``
+    and ``Infinity`` literals, integers beyond 64 bits and lone surrogates are read there (and
+    the number checks reject a payload's non-finite or too large values, one command at a
+    time), everything else it refuses too."""
+    try:
+        return orjson.loads(datagram)
+    except orjson.JSONDecodeError:
+        return _decode_standard(datagram)
+
+
+def _decode_standard(datagram: bytes) -> Any:
+    """``json.loads`` of UTF-8 bytes (a leading byte-order mark allowed, as there), without its
+    per-call encoding detection."""
+    text = datagram.decode("utf-8-sig")
+    start = len(text) - len(text.lstrip(_JSON_SPACE)) if text[:1] in _JSON_SPACE else 0
+    value, end = _DECODER.raw_decode(text, start)
+    if end != len(text) and text[end:].strip(_JSON_SPACE):
+        raise json.JSONDecodeError("Extra data", text, end)
+    return value
 
 
 # -- the stateful datagram parser ----------------------------------------------------------------
@@ -318,29 +380,38 @@ class StreamerParser:
     def parse(self, datagram: bytes) -> ParseResult:
         """Parse one datagram (never raises: a failure of the parser itself costs this one
         datagram, counted as rejected and ``failed``, and is logged)."""
+        result = ParseResult()
+        self.parse_into(datagram, result)
+        return result
+
+    def parse_into(self, datagram: bytes, result: ParseResult) -> None:
+        """Parse one datagram, adding its messages and counts to ``result`` (one result for a
+        whole read's datagrams); never raises, as ``parse``. A datagram on which the parser
+        itself fails adds no messages."""
+        kept = len(result.messages)
         try:
-            return self._parse(datagram)
+            self._parse(datagram, result)
         except Exception:
             log.exception("sawSocketStreamer: parser failed on a %d-byte datagram", len(datagram))
-            return ParseResult(rejected=1, failed=1)
+            del result.messages[kept:]
+            result.rejected += 1
+            result.failed += 1
 
-    def _parse(self, datagram: bytes) -> ParseResult:
-        result = ParseResult()
+    def _parse(self, datagram: bytes, result: ParseResult) -> None:
         try:
-            decoded = json.loads(datagram)
+            decoded = _decode(datagram)
         except (ValueError, RecursionError):
             result.rejected += 1
-            return result
+            return
         if not isinstance(decoded, dict) or not decoded:
             result.rejected += 1
-            return result
+            return
         for command, payload in decoded.items():
             if command not in COMMAND_TOPICS:
                 result.ignored += 1
                 continue
             self.heard.add(command)
             self._parse_command(command, payload, result)
-        return result
 
     def _parse_command(self, command: str, payload: Any, result: ParseResult) -> None:
         try:
@@ -358,6 +429,11 @@ class StreamerParser:
             result.messages.append((COMMAND_TOPICS[command], message))
             return
         tracker = self.tracker(command)
+        missed = tracker.follow(device_time)
+        if missed is not None:  # the next period of this command: nearly always
+            result.dropped += missed
+            result.messages.append((COMMAND_TOPICS[command], message))
+            return
         stats = tracker.stats
         before = stats.stale + stats.outliers
         released = tracker.push(device_time, message)
