@@ -11,8 +11,6 @@ clip is a pure function of ``(clip, seed, clip_seconds, image_size)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import numpy.typing as npt
 
@@ -27,12 +25,13 @@ from acquisition.sim.clip import (
     ContactTruth,
     ForceStream,
     PsmStream,
-    SceneState,
     SimulatedClip,
 )
 from acquisition.sim.errors import SimulationError
 from acquisition.sim.operator import OperatorPlan, plan_operator
-from acquisition.sim.rig import RigLayout, rig_layout
+from acquisition.sim.rig import rig_layout
+from acquisition.sim.scenes import Physics, SceneTrack
+from acquisition.sim.scenes import interp_columns as _interp
 from acquisition.sim.seeding import rng_for, stream_key
 from schemas.conditions import ClipName
 from schemas.rotations import matrix_to_quaternion
@@ -54,15 +53,6 @@ _START_EPOCH_S = 1_704_067_200
 _YEAR_S = 365 * 86_400
 
 
-def _interp(grid: F64, values: F64, t: F64) -> F64:
-    """Linear interpolation of (n,) or (n, k) samples on ``grid`` at times ``t``."""
-    if values.ndim == 1:
-        return np.interp(t, grid, values)
-    flat = values.reshape(values.shape[0], -1)
-    out = np.column_stack([np.interp(t, grid, flat[:, j]) for j in range(flat.shape[1])])
-    return out.reshape((t.shape[0], *values.shape[1:]))
-
-
 def _shift(grid: F64, values: F64, lead_s: float) -> F64:
     """``values`` advanced by ``lead_s``: the value at ``t + lead_s`` (held at the end)."""
     return _interp(grid, values, grid + lead_s)
@@ -70,17 +60,6 @@ def _shift(grid: F64, values: F64, lead_s: float) -> F64:
 
 def _ns(start_ns: int, t_s: F64) -> I64:
     return (start_ns + np.round(t_s * 1e9)).astype(np.int64)
-
-
-@dataclass(frozen=True)
-class _Physics:
-    """The 1 kHz truth a clip's streams and scenes are sampled from."""
-
-    grid: F64
-    plan: OperatorPlan
-    q: F64
-    contact: tissue_mod.ContactState
-    layout: RigLayout
 
 
 def simulate_clip(
@@ -226,14 +205,10 @@ def simulate_clip(
         clocks=clocks.truths(),
         parameters=parameters,
     )
-    physics = _Physics(grid=grid, plan=plan, q=q, contact=touch, layout=layout)
-
-    def scene(i: int) -> SceneState:
-        if not 0 <= i < t_cam.shape[0]:
-            raise SimulationError(
-                f"clip {name}: camera frame {i} out of range 0..{t_cam.shape[0] - 1}"
-            )
-        return _scene_at(clip, kin, physics, float(t_cam[i]))
+    physics = Physics(
+        grid=grid, rate_hz=PHYSICS_RATE_HZ, plan=plan, q=q, contact=touch, layout=layout
+    )
+    scene = SceneTrack(clip, kin, physics, t_cam)
 
     def render(i: int) -> npt.NDArray[np.uint8]:
         return np.asarray(camera.render(scene(i), i), dtype=np.uint8)
@@ -366,37 +341,4 @@ def _psm_stream(
         twist_angular_radps=twist[:, 3:].copy(),
         wrench_estimate=dyn_mod.wrench_estimate(jac, tau_m, g_model),
         jacobian=jac,
-    )
-
-
-def _scene_at(
-    clip: ClipName, kin: kin_mod.ToolKinematics, physics: _Physics, t: float
-) -> SceneState:
-    """The scene at true time ``t`` (s), from the physics grid."""
-    grid = physics.grid
-    tt = np.array([t])
-    q = _interp(grid, physics.q, tt)
-    pose = kin_mod.forward(kin, q)[0]
-    tip_stage = physics.layout.base_to_stage(pose[:3, 3])
-    idx = int(np.clip(np.rint(t * PHYSICS_RATE_HZ), 0, grid.shape[0] - 1))
-    touch = physics.contact
-    grasped = bool(touch.grasped[idx])
-    anchor = touch.grasp_anchor_m[idx].copy()
-    displacement = tip_stage[:2] - anchor if grasped else np.zeros(2)
-    return SceneState(
-        time_s=t,
-        configuration=clip.configuration,
-        material=clip.material,
-        tool=clip.tool,
-        tip_position_m=tip_stage,
-        tip_rotation=pose[:3, :3].copy(),
-        rcm_position_m=physics.layout.rcm_stage_m,
-        jaw_angle_rad=float(np.interp(t, grid, physics.plan.jaw_rad)),
-        contact_point_m=tip_stage[:2].copy(),
-        indentation_m=float(np.interp(t, grid, touch.indentation_m)),
-        grasped=grasped,
-        grasp_anchor_m=anchor,
-        grasp_displacement_m=displacement,
-        normal_force_n=float(np.interp(t, grid, touch.normal_force_n)),
-        tangential_force_n=_interp(grid, touch.tangential_force_n, tt)[0],
     )
