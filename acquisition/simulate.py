@@ -32,6 +32,7 @@ from acquisition.sim.messages import (
     frame_info_message,
     psm_messages,
 )
+from acquisition.sim.png import encode_png
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
@@ -83,22 +84,38 @@ class WriteStats:
     total_s: float
 
 
+def encode_frame(image: np.ndarray, encoding: str) -> bytes:
+    """A simulated frame's bytes: PNG through ``acquisition.sim.png`` (lossless, ~3× faster
+    than the recorder's OpenCV PNG), JPEG as the recorder encodes it."""
+    if encoding == "png":
+        return encode_png(image)
+    return encode_image(image, encoding)
+
+
 class _FrameMaker:
-    """The clip's camera frames, rendered and encoded in order on a second thread, up to
-    ``ahead`` frames before the writer asks for them: OpenCV's drawing and PNG encoder release
-    the GIL, so they run beside the message serialisation and writing of the main thread.
-    Yields (encoded bytes, render s, encode s) per frame; the bytes are those of rendering and
-    encoding in the main thread."""
+    """The clip's camera frames, rendered and encoded in order on ``workers`` threads, up to
+    ``ahead`` frames before the writer asks for them: OpenCV's drawing and the PNG encoder
+    release the GIL, so they run beside the message serialisation and writing of the main
+    thread, and one frame's encoding beside the next one's rendering. Yields (encoded bytes,
+    render s, encode s) per frame; the bytes are those of rendering and encoding in the main
+    thread."""
 
     def __init__(
-        self, clip: SimulatedClip, encoding: str, now: Callable[[], float], ahead: int = 4
+        self,
+        clip: SimulatedClip,
+        encoding: str,
+        now: Callable[[], float],
+        ahead: int = 6,
+        workers: int = 2,
     ) -> None:
         self.clip = clip
         self.encoding = encoding
         self.now = now
         self.ahead = max(1, ahead)
         self.count = len(clip.camera.host_receive_ns)
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-frames")
+        self._pool = ThreadPoolExecutor(
+            max_workers=max(1, workers), thread_name_prefix="sim-frames"
+        )
         self._pending: deque[Future[tuple[bytes, float, float]]] = deque()
         self._next = 0
 
@@ -106,7 +123,7 @@ class _FrameMaker:
         r0 = self.now()
         image = self.clip.render(i)
         r1 = self.now()
-        data = encode_image(image, self.encoding)
+        data = encode_frame(image, self.encoding)
         return data, r1 - r0, self.now() - r1
 
     def _fill(self) -> None:
@@ -115,6 +132,11 @@ class _FrameMaker:
             self._next += 1
 
     def __enter__(self) -> _FrameMaker:
+        # The first frame alone: it builds the view's static scene, which the others share.
+        if self.count:
+            self._pending.append(self._pool.submit(self._make, 0))
+            self._next = 1
+            self._pending[0].result()
         self._fill()
         return self
 

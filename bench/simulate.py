@@ -13,10 +13,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from acquisition.encoding import encode_image
 from acquisition.sim import simulate_clip
 from acquisition.sim.clip import SimulatedClip
-from acquisition.simulate import write_simulated_session
+from acquisition.simulate import encode_frame, write_simulated_session
 from schemas.conditions import ClipName
 
 
@@ -27,7 +26,7 @@ def _floor(clip: SimulatedClip) -> tuple[float, float]:
         t0 = time.perf_counter()
         image = clip.render(i)
         t1 = time.perf_counter()
-        encode_image(image, "png")
+        encode_frame(image, "png")
         render_s += t1 - t0
         encode_s += time.perf_counter() - t1
     return render_s, encode_s

@@ -57,10 +57,8 @@ def test_non_finite_values_fall_back_to_json_spelling() -> None:
 def test_frames_made_on_the_second_thread_equal_the_plain_render(
     clip: SimulatedClip,
 ) -> None:
-    from acquisition.encoding import encode_image
-
-    with sim_write._FrameMaker(clip, "png", lambda: 0.0, ahead=2) as frames:
+    with sim_write._FrameMaker(clip, "png", lambda: 0.0, ahead=3, workers=2) as frames:
         made = [data for data, _, _ in frames]
     assert len(made) == len(clip.camera.host_receive_ns)
-    for i in (0, len(made) - 1):
-        assert made[i] == encode_image(clip.render(i), "png")
+    for i in range(len(made)):
+        assert made[i] == sim_write.encode_frame(clip.render(i), "png"), i
