@@ -1,24 +1,26 @@
 """A simulated clip's streams as the JSON message bytes a session file holds (contract 1).
 
-One generator per topic yields each sample's message in stream order: the force sensor's
+One iterator per topic yields each sample's message in stream order: the force sensor's
 wrenches, the true contact wrench, and the PSM's joint states, pose, twist, wrench estimate and
 Jacobian. The camera's frames are not here: they are rendered and encoded beside the writer.
 
-Each message type is written twice on purpose, as a string template (fast) and as the dict
-``json.dumps`` serialises (the reference): the templates write the bytes ``_dumps`` would
-(compact JSON, keys in the same order; Python's json module writes a float as
-``float.__repr__`` and an int as ``int.__repr__``), about 4× faster than building a dict per
-message and walking it. A stream with a non-finite value (JSON's NaN/Infinity spelling) or a
-value of another type takes the dicts; tests compare the two byte for byte.
+Each message type is written twice on purpose, as a bytes template (fast) and as the dict
+``json.dumps`` serialises (the reference). The fast path serialises each column of a whole
+stream in one call of pydantic-core's JSON encoder (a float in about 75 ns, its shortest
+round-trip spelling), splits the text into rows, and fills one template per message: about 5×
+faster than formatting each message in Python. Its numbers parse to the very floats and ints
+the dicts hold (it spells ``1e-7`` where Python writes ``1e-07``); a stream with a non-finite
+value (JSON's NaN/Infinity spelling) or a value of another type takes the dicts. Tests compare
+the two message for message.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
+from pydantic_core import to_json
 
 from acquisition.sim.clip import SimulatedClip
 from schemas import topics
@@ -39,45 +41,55 @@ def _fast_ok(*arrays: np.ndarray) -> bool:
     return True
 
 
-def _list(values: list[float]) -> str:
-    return "[" + ",".join(map(repr, values)) + "]"
+def _rows(column: np.ndarray) -> list[bytes]:
+    """Each row of ``column`` as JSON text: its number for a (n,) column, its numbers joined
+    by commas (the inside of a JSON array) for (n, k, ...)."""
+    n = column.shape[0]
+    if n == 0:
+        return []
+    flat = column.reshape(n, -1) if column.ndim > 1 else column
+    if flat.ndim == 2 and flat.shape[1] == 0:
+        return [b""] * n
+    text = to_json(flat.tolist())
+    rows = text[2:-2].split(b"],[") if flat.ndim == 2 else text[1:-1].split(b",")
+    if len(rows) != n:  # pragma: no cover - numbers never hold the separators
+        raise ValueError(f"JSON of a {column.shape} column split into {len(rows)} rows")
+    return rows
 
 
 def _encoded(
     columns: Sequence[np.ndarray],
-    template: Callable[..., str],
+    template: bytes,
     fields: Callable[..., dict[str, object]],
     *,
     numbered: bool = False,
     fast: bool = True,
 ) -> Iterator[bytes]:
-    """One stream's messages, a row of ``columns`` each (as Python values: a 2-D column gives
-    a list per row), with the row's number from 1 appended when ``numbered``:
-    ``template(*row)`` when ``fast`` and every column is in the templates' domain, else
-    ``_dumps(fields(*row))``. A generator, so building a stream's messages costs nothing."""
-    values: list[Iterable[Any]] = [c.tolist() for c in columns]
-    if numbered:
-        values.append(range(1, len(columns[0]) + 1))
-    rows = zip(*values, strict=True)
+    """One stream's messages, a row of ``columns`` each, with the row's number from 1 appended
+    when ``numbered``: ``template % row`` (each column's row as JSON text; a 2-D column's goes
+    inside the template's brackets) when ``fast`` and every column is in the templates' domain,
+    else ``_dumps(fields(*row))`` with the row as Python values (a 2-D column gives a list)."""
+    count = len(columns[0])
     if fast and _fast_ok(*columns):
-        for row in rows:
-            yield template(*row).encode()
-    else:
-        for row in rows:
-            yield _dumps(fields(*row))
+        texts = [_rows(c) for c in columns]
+        if numbered:
+            texts.append(_rows(np.arange(1, count + 1, dtype=np.int64)))
+        return iter([template % row for row in zip(*texts, strict=True)])
+    values: list[Sequence[object]] = [c.tolist() for c in columns]
+    if numbered:
+        values.append(range(1, count + 1))
+    return (_dumps(fields(*row)) for row in zip(*values, strict=True))
 
 
-def _force_json(t_dev: float, seq: int, force: list[float], torque: list[float], status: int,
-                k: int) -> str:  # fmt: skip
-    return (
-        f'{{"frame_id":"sensor","device_time_s":{t_dev!r},"force_n":{_list(force)},'
-        f'"torque_nm":{_list(torque)},"rdt_sequence":{k},"ft_sequence":{seq},'
-        f'"status":{status}}}'
-    )
+#: The templates: ``%s`` per column, in column order; a 2-D column's inside brackets.
+_FORCE_JSON = (
+    b'{"frame_id":"sensor","device_time_s":%s,"force_n":[%s],"torque_nm":[%s],'
+    b'"rdt_sequence":%s,"ft_sequence":%s,"status":%s}'
+)
 
 
-def _force_fields(t_dev: float, seq: int, force: list[float], torque: list[float], status: int,
-                  k: int) -> dict[str, object]:  # fmt: skip
+def _force_fields(t_dev: float, force: list[float], torque: list[float], k: int, seq: int,
+                  status: int) -> dict[str, object]:  # fmt: skip
     return {
         "frame_id": "sensor",
         "device_time_s": t_dev,
@@ -92,16 +104,14 @@ def _force_fields(t_dev: float, seq: int, force: list[float], torque: list[float
 def force_messages(clip: SimulatedClip) -> Iterator[bytes]:
     """``/force_sensor/wrench``: one message per RDT record (``rdt_sequence`` from 1)."""
     f = clip.force
-    cols = (f.device_time_s, f.ft_sequence, f.force_n, f.torque_nm, f.status)
+    n = len(f.device_time_s)
+    rdt = np.arange(1, n + 1, dtype=np.int64)
+    cols = (f.device_time_s, f.force_n, f.torque_nm, rdt, f.ft_sequence, f.status)
     ints = f.ft_sequence.dtype.kind in "iu" and f.status.dtype.kind in "iu"
-    return _encoded(cols, _force_json, _force_fields, numbered=True, fast=ints)
+    return _encoded(cols, _FORCE_JSON, _force_fields, fast=ints)
 
 
-def _contact_json(force: list[float], torque: list[float]) -> str:
-    return (
-        f'{{"frame_id":"sensor","device_time_s":null,"force_n":{_list(force)},'
-        f'"torque_nm":{_list(torque)}}}'
-    )
+_CONTACT_JSON = b'{"frame_id":"sensor","device_time_s":null,"force_n":[%s],"torque_nm":[%s]}'
 
 
 def _contact_fields(force: list[float], torque: list[float]) -> dict[str, object]:
@@ -112,7 +122,7 @@ def contact_messages(clip: SimulatedClip) -> Iterator[bytes]:
     """``/simulation/contact_wrench``: the true contact wrench, with no device time."""
     c = clip.contact
     cols = (c.force_n, c.torque_nm)
-    return _encoded(cols, _contact_json, _contact_fields)
+    return _encoded(cols, _CONTACT_JSON, _contact_fields)
 
 
 def _joint_messages(
@@ -121,13 +131,11 @@ def _joint_messages(
     if pos.ndim == 1:
         pos, vel, eff = pos[:, None], vel[:, None], eff[:, None]
     name_list = list(names)
-    name_json = json.dumps(name_list, separators=(",", ":"))
-
-    def template(t: float, p: list[float], v: list[float], e: list[float]) -> str:
-        return (
-            f'{{"device_time_s":{t!r},"name":{name_json},"position":{_list(p)},'
-            f'"velocity":{_list(v)},"effort":{_list(e)},"valid":true}}'
-        )
+    name_json = json.dumps(name_list, separators=(",", ":")).replace("%", "%%").encode()
+    template = (
+        b'{"device_time_s":%s,"name":' + name_json + b',"position":[%s],"velocity":[%s],'
+        b'"effort":[%s],"valid":true}'
+    )
 
     def fields(t: float, p: list[float], v: list[float], e: list[float]) -> dict[str, object]:
         return {
@@ -143,12 +151,10 @@ def _joint_messages(
     return _encoded(cols, template, fields)
 
 
-def _pose_json(td: float, pos: list[float], quat: list[float]) -> str:
-    return (
-        f'{{"device_time_s":{td!r},"position_m":{_list(pos)},'
-        f'"orientation_xyzw":{_list(quat)},"reference_frame":"PSM2_base",'
-        f'"moving_frame":"PSM2","valid":true}}'
-    )
+_POSE_JSON = (
+    b'{"device_time_s":%s,"position_m":[%s],"orientation_xyzw":[%s],'
+    b'"reference_frame":"PSM2_base","moving_frame":"PSM2","valid":true}'
+)
 
 
 def _pose_fields(td: float, pos: list[float], quat: list[float]) -> dict[str, object]:
@@ -162,30 +168,21 @@ def _pose_fields(td: float, pos: list[float], quat: list[float]) -> dict[str, ob
     }
 
 
-def _twist_json(td: float, lin: list[float], ang: list[float]) -> str:
-    return (
-        f'{{"device_time_s":{td!r},"linear_mps":{_list(lin)},'
-        f'"angular_radps":{_list(ang)},"valid":true}}'
-    )
+_TWIST_JSON = b'{"device_time_s":%s,"linear_mps":[%s],"angular_radps":[%s],"valid":true}'
 
 
 def _twist_fields(td: float, lin: list[float], ang: list[float]) -> dict[str, object]:
     return {"device_time_s": td, "linear_mps": lin, "angular_radps": ang, "valid": True}
 
 
-def _wrench_json(td: float, w: list[float]) -> str:
-    return (
-        f'{{"frame_id":"body","device_time_s":{td!r},"force_n":{_list(w[:3])},'
-        f'"torque_nm":{_list(w[3:])}}}'
-    )
+_WRENCH_JSON = b'{"frame_id":"body","device_time_s":%s,"force_n":[%s],"torque_nm":[%s]}'
 
 
-def _wrench_fields(td: float, w: list[float]) -> dict[str, object]:
-    return {"frame_id": "body", "device_time_s": td, "force_n": w[:3], "torque_nm": w[3:]}
+def _wrench_fields(td: float, f: list[float], tq: list[float]) -> dict[str, object]:
+    return {"frame_id": "body", "device_time_s": td, "force_n": f, "torque_nm": tq}
 
 
-def _jacobian_json(td: float, j: list[float]) -> str:
-    return f'{{"device_time_s":{td!r},"rows":6,"cols":6,"data":{_list(j)},"valid":true}}'
+_JACOBIAN_JSON = b'{"device_time_s":%s,"rows":6,"cols":6,"data":[%s],"valid":true}'
 
 
 def _jacobian_fields(td: float, j: list[float]) -> dict[str, object]:
@@ -199,7 +196,7 @@ def psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
     arm, jaw = topics.PSM_JOINT_NAMES, topics.JAW_JOINT_NAMES
     pose = (t, p.tip_position_m, p.tip_orientation_xyzw)
     twist = (t, p.twist_linear_mps, p.twist_angular_radps)
-    wrench = (t, p.wrench_estimate)
+    wrench = (t, p.wrench_estimate[:, :3], p.wrench_estimate[:, 3:])
     jacobian = (t, p.jacobian.reshape(len(t), 36))
     return {
         topics.PSM_MEASURED_JS: _joint_messages(
@@ -214,10 +211,10 @@ def psm_messages(clip: SimulatedClip) -> dict[str, Iterator[bytes]]:
         topics.JAW_SETPOINT_JS: _joint_messages(
             t, jaw, p.jaw_setpoint_position, p.jaw_setpoint_velocity, p.jaw_setpoint_effort
         ),
-        topics.PSM_MEASURED_CP: _encoded(pose, _pose_json, _pose_fields),
-        topics.PSM_MEASURED_CV: _encoded(twist, _twist_json, _twist_fields),
-        topics.PSM_MEASURED_CF: _encoded(wrench, _wrench_json, _wrench_fields),
-        topics.PSM_JACOBIAN: _encoded(jacobian, _jacobian_json, _jacobian_fields),
+        topics.PSM_MEASURED_CP: _encoded(pose, _POSE_JSON, _pose_fields),
+        topics.PSM_MEASURED_CV: _encoded(twist, _TWIST_JSON, _twist_fields),
+        topics.PSM_MEASURED_CF: _encoded(wrench, _WRENCH_JSON, _wrench_fields),
+        topics.PSM_JACOBIAN: _encoded(jacobian, _JACOBIAN_JSON, _jacobian_fields),
     }
 
 

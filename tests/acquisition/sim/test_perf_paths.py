@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -36,7 +38,12 @@ def _all_messages(clip: SimulatedClip) -> dict[str, list[bytes]]:
     return streams
 
 
-def test_message_templates_write_the_bytes_of_json_dumps(
+def _parsed(data: bytes) -> list[tuple[str, object]]:
+    """A message's keys in order with their values; numbers keep their type (1 is not 1.0)."""
+    return json.loads(data, object_pairs_hook=list, parse_int=lambda s: ("int", int(s)))  # type: ignore[no-any-return]
+
+
+def test_message_templates_write_the_numbers_of_json_dumps(
     clip: SimulatedClip, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fast = _all_messages(clip)
@@ -44,8 +51,19 @@ def test_message_templates_write_the_bytes_of_json_dumps(
     plain = _all_messages(clip)
     assert fast.keys() == plain.keys()
     for topic in fast:
-        assert len(fast[topic]) > 0
-        assert fast[topic] == plain[topic], topic
+        assert len(fast[topic]) == len(plain[topic]) > 0, topic
+        for got, want in zip(fast[topic], plain[topic], strict=True):
+            # The same keys in the same order, each float the same double, each int an int.
+            assert _parsed(got) == _parsed(want), topic
+
+
+def test_message_templates_spell_floats_that_read_back_exactly() -> None:
+    values = np.array([0.1, -0.0, 1e-7, 1.5e16, 5e-324, -1.7976931348623157e308, 123456789.0])
+    rows = messages._rows(values)
+    assert [float(r) for r in rows] == values.tolist()
+    assert np.signbit(float(rows[1]))
+    grid = messages._rows(np.arange(6, dtype=np.int64).reshape(3, 2))
+    assert grid == [b"0,1", b"2,3", b"4,5"]
 
 
 def test_non_finite_values_fall_back_to_json_spelling() -> None:
