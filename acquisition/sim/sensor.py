@@ -41,6 +41,23 @@ def contact_wrench_sensor(
     return force.copy(), np.cross(r, force)
 
 
+def moving_average(x: F64, size: int) -> F64:
+    """The mean of each ``size``-sample window of ``x`` (n, k) along axis 0, centred as
+    ``scipy.ndimage.uniform_filter1d(x, size, axis=0, mode="nearest")`` centres it (an even
+    window reaches one sample further back), the ends padded with the first and last rows.
+    By cumulative sums (equal to SciPy's to ~1e-12 relative), without importing
+    ``scipy.ndimage`` (a third of a second of start-up)."""
+    size = max(1, int(size))
+    before, after = size // 2, size - 1 - size // 2
+    padded = np.concatenate(
+        [np.repeat(x[:1], before, axis=0), x, np.repeat(x[-1:], after, axis=0)], axis=0
+    )
+    sums = np.cumsum(padded, axis=0)
+    sums = np.concatenate([np.zeros_like(sums[:1]), sums], axis=0)
+    out: F64 = (sums[size:] - sums[:-size]) / size
+    return out
+
+
 def measure(
     rng: np.random.Generator,
     t_s: F64,
@@ -48,14 +65,12 @@ def measure(
     true_torque_nm: F64,
 ) -> SensorReading:
     """Add noise and a wandering bias to true wrenches sampled at ``t_s`` (n,)."""
-    from scipy.ndimage import uniform_filter1d  # imported here: start-up of every other command
-
     n = t_s.shape[0]
     dt = np.diff(t_s, prepend=t_s[:1])
     walk = rng.normal(0.0, 1.0, size=(n, 6)) * np.sqrt(np.maximum(dt, 0.0) / 120.0)[:, None]
     bias = np.cumsum(walk, axis=0) * BIAS_WANDER_N
     # Smooth the walk over about a second: a bridge's drift is thermal, not white.
-    smooth = uniform_filter1d(bias, size=max(1, min(n, 1001)), axis=0, mode="nearest")
+    smooth = moving_average(bias, max(1, min(n, 1001)))
     smooth += rng.normal(0.0, 0.005, size=6) * np.array([1, 1, 1, 0.01, 0.01, 0.01])
     force = true_force_n + smooth[:, :3] + rng.normal(0.0, FORCE_NOISE_N, size=(n, 3))
     torque = true_torque_nm + smooth[:, 3:] * 0.01 + rng.normal(0.0, TORQUE_NOISE_NM, size=(n, 3))

@@ -10,6 +10,7 @@ import pytest
 from acquisition import simulate as sim_write
 from acquisition.sim import messages, simulate_clip
 from acquisition.sim.clip import SimulatedClip
+from acquisition.sim.sensor import moving_average
 from acquisition.sim.tissue import first_order_filter
 from schemas.conditions import ClipName
 
@@ -80,3 +81,13 @@ def test_frames_made_on_the_second_thread_equal_the_plain_render(
     assert len(made) == len(clip.camera.host_receive_ns)
     for i in range(len(made)):
         assert made[i] == sim_write.encode_frame(clip.render(i), "png"), i
+
+
+@pytest.mark.parametrize(("n", "size"), [(5000, 1001), (1000, 1000), (999, 999), (6, 4), (3, 1)])
+def test_moving_average_equals_scipys_uniform_filter(n: int, size: int) -> None:
+    from scipy.ndimage import uniform_filter1d
+
+    rng = np.random.default_rng(n + size)
+    x = np.cumsum(rng.normal(size=(n, 6)), axis=0) * 0.01
+    want = uniform_filter1d(x, size=size, axis=0, mode="nearest")
+    np.testing.assert_allclose(moving_average(x, size), want, rtol=0, atol=1e-12)
