@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -130,6 +131,25 @@ class ToolPose:
     """(2, 4, 3) the fenestra of each jaw, or (0, 4, 3)."""
 
 
+@lru_cache(maxsize=4)
+def _jaw_profile(shape: ToolShape) -> tuple[F64, F64, F64]:
+    """Along each jaw's ``segments + 1`` stations: distance from the pivot (m), half width (m)
+    and sideways curve (m); read-only."""
+    ts = np.linspace(0.0, 1.0, shape.segments + 1)
+    width = shape.jaw_width_base_m + (shape.jaw_width_tip_m - shape.jaw_width_base_m) * ts
+    tip_round = np.clip((ts - 0.8) / 0.2, 0.0, 1.0)
+    width = width * (1.0 - 0.55 * tip_round**2)
+    out = (ts * shape.jaw_length_m, 0.5 * width, shape.jaw_curve_m * ts**2)
+    for arr in out:
+        arr.setflags(write=False)
+    return out
+
+
+#: Signs of a jaw station's four edges along the tip frame's x axis and the blade normal.
+_EDGE_X = np.array([-1.0, -1.0, 1.0, 1.0])[:, None]
+_EDGE_N = np.array([-1.0, 1.0, -1.0, 1.0])[:, None]
+
+
 def tool_pose(scene: SceneState) -> ToolPose:
     """The instrument's geometry in ``scene``."""
     shape = TOOL_SHAPES[scene.tool]
@@ -141,52 +161,33 @@ def tool_pose(scene: SceneState) -> ToolPose:
     to_rcm = rcm - pivot
     shaft_dir = _unit(to_rcm) if float(to_rcm @ to_rcm) > 1e-12 else -z_axis
     wrist = pivot + shape.wrist_length_m * shaft_dir
-    half = 0.5 * float(np.clip(scene.jaw_angle_rad, 0.0, np.pi / 2))
+    half = 0.5 * min(max(float(scene.jaw_angle_rad), 0.0), math.pi / 2)
 
     n = shape.segments
-    ts = np.linspace(0.0, 1.0, n + 1)
-    width = shape.jaw_width_base_m + (shape.jaw_width_tip_m - shape.jaw_width_base_m) * ts
-    tip_round = np.clip((ts - 0.8) / 0.2, 0.0, 1.0)
-    width = width * (1.0 - 0.55 * tip_round**2)
-    curve = shape.jaw_curve_m * ts**2
+    along, half_width, curve = _jaw_profile(shape)
     corners = []
     normals = []
     windows = []
     th = 0.5 * shape.jaw_thickness_m
+    across = half_width[:, None] * x_axis  # (n + 1, 3)
+    bend = curve[:, None] * x_axis
+    cos_h, sin_h = math.cos(half), math.sin(half)
     for side in (-1.0, 1.0):
-        direction = math.cos(half) * z_axis + side * math.sin(half) * y_axis
+        direction = cos_h * z_axis + (side * sin_h) * y_axis
         normal = _unit(_cross(direction, x_axis))
         if float(normal @ y_axis) * side < 0:
             normal = -normal
         base = pivot + normal * th
-        centre = base + np.outer(ts * shape.jaw_length_m, direction) + np.outer(curve, x_axis)
+        centre = base + along[:, None] * direction + bend
         # (n + 1, 4, 3): the four edges of the cross-section at each station.
-        w = 0.5 * width[:, None]
-        ring = np.stack(
-            [
-                centre - w * x_axis - th * normal,
-                centre - w * x_axis + th * normal,
-                centre + w * x_axis - th * normal,
-                centre + w * x_axis + th * normal,
-            ],
-            axis=1,
-        )
+        ring = centre[:, None, :] + _EDGE_X * across[:, None, :] + _EDGE_N * (th * normal)
         corners.append(np.concatenate([ring[:-1], ring[1:]], axis=1))
-        normals.append(np.repeat(normal[None, :], n, axis=0))
+        normals.append(np.broadcast_to(normal, (n, 3)))
         if shape.fenestrated:
-            hw = 0.24 * shape.jaw_width_base_m
+            hw = 0.24 * shape.jaw_width_base_m * x_axis
             p0 = base + direction * (0.28 * shape.jaw_length_m)
             p1 = base + direction * (0.76 * shape.jaw_length_m)
-            windows.append(
-                np.stack(
-                    [
-                        p0 - x_axis * hw,
-                        p1 - x_axis * hw * 0.8,
-                        p1 + x_axis * hw * 0.8,
-                        p0 + x_axis * hw,
-                    ]
-                )
-            )
+            windows.append(np.stack([p0 - hw, p1 - hw * 0.8, p1 + hw * 0.8, p0 + hw]))
     return ToolPose(
         shape=shape,
         pivot=pivot,
@@ -230,19 +231,39 @@ def _lit(
     """
     to_lamp = _unit(LAMP_POSITION_M - point)
     to_eye = _unit(eye - point)
-    diffuse = ambient + 0.78 * np.clip(normals @ to_lamp, 0.0, 1.0)
-    diffuse = diffuse + FILL * np.clip(normals @ to_eye, 0.0, 1.0)
-    spec = np.zeros(normals.shape[0])
-    for light, weight in ((to_lamp, 1.0), (to_eye, FILL)):
+    directions = [to_lamp, to_eye]
+    gains = []
+    for light in (to_lamp, to_eye):
         half = _unit(light + to_eye)
         gain = 1.0
         if axis is not None:
             across = half - float(half @ axis) * axis
             gain = float(across @ across)
             half = _unit(across)
-        spec = spec + weight * specular * gain * np.clip(normals @ half, 0.0, 1.0) ** shininess
+        directions.append(half)
+        gains.append(gain)
+    # One product for the four directions: lamp, eye, and the two half vectors.
+    dots = np.clip(normals @ np.stack(directions, axis=1), 0.0, 1.0)
+    diffuse = ambient + 0.78 * dots[:, 0] + FILL * dots[:, 1]
+    lobes = dots[:, 2:] ** shininess
+    spec = specular * gains[0] * lobes[:, 0] + FILL * specular * gains[1] * lobes[:, 1]
     out: F64 = np.clip(colour[None, :] * diffuse[:, None] + 255.0 * spec[:, None], 0, 255)
     return out
+
+
+@lru_cache(maxsize=16)
+def _strip_angles(strips: int) -> tuple[F64, F64, F64]:
+    """(sin, cos) of each strip's two edges (padded by 15 % of a strip so neighbours overlap)
+    and of its middle, as (strips, 2) arrays, for a half cylinder from −90° to 90°."""
+    edges = np.linspace(-np.pi / 2, np.pi / 2, strips + 1)
+    pad = 0.15 * (edges[1] - edges[0])
+    t0 = np.maximum(edges[:-1] - pad, -np.pi / 2)
+    t1 = np.minimum(edges[1:] + pad, np.pi / 2)
+    tm = 0.5 * (edges[:-1] + edges[1:])
+    out = tuple(np.stack([np.sin(t), np.cos(t)], axis=1) for t in (t0, t1, tm))
+    for arr in out:
+        arr.setflags(write=False)
+    return out[0], out[1], out[2]
 
 
 def _draw_cylinder(
@@ -266,30 +287,26 @@ def _draw_cylinder(
     mid = 0.5 * (a + b)
     side = _unit(_cross(axis, eye - mid))
     toward = _unit(_cross(side, axis))
-    edges = np.linspace(-np.pi / 2, np.pi / 2, strips + 1)
-    pad = 0.15 * (edges[1] - edges[0])
-    t0 = np.maximum(edges[:-1] - pad, -np.pi / 2)
-    t1 = np.minimum(edges[1:] + pad, np.pi / 2)
-    o0 = radius_m * (np.sin(t0)[:, None] * side + np.cos(t0)[:, None] * toward)
-    o1 = radius_m * (np.sin(t1)[:, None] * side + np.cos(t1)[:, None] * toward)
-    quads = np.stack([a + o0, a + o1, b + o1, b + o0], axis=1)  # (strips, 4, 3)
-    px = view.project(quads.reshape(-1, 3)).reshape(strips, 4, 2)
-    tm = 0.5 * (edges[:-1] + edges[1:])
-    normals = np.sin(tm)[:, None] * side + np.cos(tm)[:, None] * toward
-    colours = _lit(colour, normals, mid, eye, specular, 24.0, ambient, axis)
-    fixed = fixed_point(px).reshape(strips, 4, 1, 2)  # one rounding for all strips, same values
+    s0, s1, sm = _strip_angles(strips)
+    basis = np.stack([side, toward]) * radius_m  # (2, 3)
+    o0, o1 = s0 @ basis, s1 @ basis
+    # Every strip's quad (a + o0, a + o1, b + o1, b + o0), then the two rims (a, b at ±side).
+    points = np.empty((strips * 4 + 4, 3))
+    quads = points[: strips * 4].reshape(strips, 4, 3)
+    np.add(a, o0, out=quads[:, 0])
+    np.add(a, o1, out=quads[:, 1])
+    np.add(b, o1, out=quads[:, 2])
+    np.add(b, o0, out=quads[:, 3])
+    rim = radius_m * side
+    points[strips * 4 :] = (a - rim, b - rim, a + rim, b + rim)
+    fixed = np.round(view.project(points) * DRAW_ONE).astype(np.int32)
+    colours = _lit(colour, sm @ basis / radius_m, mid, eye, specular, 24.0, ambient, axis)
+    strips_fx = fixed[: strips * 4].reshape(strips, 4, 1, 2)
     for k, c in enumerate(colours.tolist()):
-        cv2.fillConvexPoly(img, fixed[k], c, cv2.LINE_8, DRAW_SHIFT)
-    rims = view.project(
-        np.stack(
-            [a - radius_m * side, b - radius_m * side, a + radius_m * side, b + radius_m * side]
-        )
-    )
-    p = np.round(rims * DRAW_ONE).astype(np.int64)
+        cv2.fillConvexPoly(img, strips_fx[k], c, cv2.LINE_8, DRAW_SHIFT)
+    p = fixed[strips * 4 :].tolist()
     for i, c in ((0, colours[0]), (2, colours[-1])):
-        p0 = (int(p[i, 0]), int(p[i, 1]))
-        p1 = (int(p[i + 1, 0]), int(p[i + 1, 1]))
-        cv2.line(img, p0, p1, (c[0], c[1], c[2]), 1, cv2.LINE_AA, DRAW_SHIFT)
+        cv2.line(img, p[i], p[i + 1], (c[0], c[1], c[2]), 1, cv2.LINE_AA, DRAW_SHIFT)
 
 
 def draw_tool(

@@ -89,12 +89,14 @@ class PinholeView:
 
     def project(self, points_m: F64) -> F64:
         """Pixel coordinates (..., 2) of stage-frame points (..., 3) in front of the camera."""
-        cam = self.to_camera(points_m)
-        z = np.maximum(cam[..., 2], NEAR_M)
-        cx, cy = self.principal_px
-        u = self.focal_px * cam[..., 0] / z + cx
-        v = self.focal_px * cam[..., 1] / z + cy
-        return np.stack([u, v], axis=-1)
+        return self.project_camera(self.to_camera(points_m))
+
+    def project_camera(self, cam: F64) -> F64:
+        """Pixel coordinates (..., 2) of optical-frame points (..., 3) (``to_camera``'s)."""
+        z = np.maximum(cam[..., 2:], NEAR_M)
+        out: F64 = self.focal_px * cam[..., :2] / z
+        out += self.principal_px
+        return out
 
     def plane_homography(self, z_m: float = 0.0) -> F64:
         """The 3×3 homography from stage (x, y, 1) on the plane z = ``z_m`` to pixels."""
