@@ -3,7 +3,8 @@
 Each frame is the view's static scene (``render_stage``: drape, platform, tissue, clamps and
 pins, seen from where ``camera_placement`` puts the camera) with the tissue redrawn where the
 tool presses or pulls it (``render_tissue``), the instrument's soft shadow and the instrument
-itself (``render_tool``), then passed through this module's sensor model.
+itself (``render_tool``: planned for many frames at once by ``render_tool_plan``, drawn by
+``render_tool_draw``), then passed through this module's sensor model.
 
 Lighting: one lamp 40° up on the +y side (``render_view.LAMP_POSITION_M``) plus ambient light,
 so a dimple's walls light unevenly and the tool's shadow falls sideways, in view.
@@ -31,7 +32,9 @@ from acquisition.sim.clip import SceneState
 from acquisition.sim.errors import SimulationError
 from acquisition.sim.render_stage import static_scene
 from acquisition.sim.render_tissue import Deformation, render_deformation
-from acquisition.sim.render_tool import buried_pieces, draw_shadow, draw_tool, tool_pose
+from acquisition.sim.render_tool import buried_pieces, tool_pose, tool_poses
+from acquisition.sim.render_tool_draw import draw_shadow, draw_tool
+from acquisition.sim.render_tool_plan import ToolPlan, plan_tool
 from schemas.conditions import Configuration, Material, Tool
 from schemas.rotations import matrix_to_quaternion_one
 from schemas.session import CropBox, Pose
@@ -131,8 +134,21 @@ class SimCamera:
         """Pixel coordinates (..., 2) of stage-frame points (..., 3)."""
         return self.view.project(np.asarray(points_m, np.float64))
 
-    def render(self, scene: SceneState, frame_index: int) -> U8:
-        """The camera frame of ``scene``: (height, width, 3) uint8, BGR."""
+    def plan_tool(self, tip_m: F64, tip_rotation: F64, rcm_m: F64, jaw_angle_rad: F64) -> ToolPlan:
+        """The instrument's drawing in ``n`` scenes at once (``render_tool_plan``), given as
+        ``render_tool.tool_poses`` takes them; ``render`` draws one of them."""
+        return plan_tool(self.view, tool_poses(self.tool, tip_m, tip_rotation, rcm_m,
+                                               jaw_angle_rad))  # fmt: skip
+
+    def render(
+        self, scene: SceneState, frame_index: int, plan: ToolPlan | None = None, planned: int = 0
+    ) -> U8:
+        """The camera frame of ``scene``: (height, width, 3) uint8, BGR.
+
+        ``plan`` (from ``plan_tool``), if given, holds the instrument of ``scene`` as its
+        scene ``planned``: a clip plans all its frames at once, which costs far less than
+        planning each (the picture is the same but for rounding in the last bits).
+        """
         if scene.tool != self.tool or scene.material != self.material:
             raise SimulationError(
                 f"camera for {self.material}/{self.tool} asked to render a scene of "
@@ -146,12 +162,15 @@ class SimCamera:
         deformation = Deformation.from_scene(scene)
         if deformation is not None:
             render_deformation(frame, self.view, static.look, deformation)
-        tool = tool_pose(scene)
-        draw_shadow(frame, self.view, tool)
+        if plan is None:
+            plan, planned = plan_tool(self.view, tool_pose(scene)), 0
+        draw_shadow(frame, self.view, plan, planned)
         buried = None
         if deformation is not None:
-            buried = buried_pieces(tool, deformation.surface_height)
-        draw_tool(frame, self.view, tool, buried)
+            pose = plan.pose
+            buried = buried_pieces(pose.jaw_corners[planned], pose.shape,
+                                   deformation.surface_height)  # fmt: skip
+        draw_tool(frame, plan, planned, buried)
         if self._blur_sigma > 0.0:
             frame = np.asarray(cv2.GaussianBlur(frame, (3, 3), self._blur_sigma), np.uint8)
         rng = np.random.default_rng([self.seed, int(frame_index) & 0xFFFF_FFFF_FFFF_FFFF])

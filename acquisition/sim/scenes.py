@@ -51,7 +51,7 @@ class Physics:
 
 
 @dataclass(frozen=True)
-class _Frames:
+class FrameArrays:
     """Every frame's scene fields, one row per frame (read-only)."""
 
     tip: F64
@@ -79,13 +79,13 @@ class SceneTrack:
         self._kin = kin
         self._physics = physics
         self._t = np.asarray(t_s, np.float64)
-        self._frames: _Frames | None = None
+        self._frames: FrameArrays | None = None
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return int(self._t.shape[0])
 
-    def _sample(self) -> _Frames:
+    def _sample(self) -> FrameArrays:
         phys = self._physics
         grid, t = phys.grid, self._t
         q = interp_columns(grid, phys.q, t)
@@ -96,7 +96,7 @@ class SceneTrack:
         grasped = np.asarray(touch.grasped[idx], bool)
         anchor = np.array(touch.grasp_anchor_m[idx], np.float64)
         displacement = np.where(grasped[:, None], tip[:, :2] - anchor, 0.0)
-        frames = _Frames(
+        frames = FrameArrays(
             tip=tip,
             rotation=np.ascontiguousarray(pose[:, :3, :3]),
             jaw=np.interp(t, grid, phys.plan.jaw_rad),
@@ -111,7 +111,12 @@ class SceneTrack:
             arr.setflags(write=False)
         return frames
 
-    def _all(self) -> _Frames:
+    @property
+    def frames(self) -> FrameArrays:
+        """Every frame's scene, as arrays (computed on first use)."""
+        return self._all()
+
+    def _all(self) -> FrameArrays:
         frames = self._frames
         if frames is None:
             with self._lock:

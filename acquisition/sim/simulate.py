@@ -11,6 +11,8 @@ clip is a pure function of ``(clip, seed, clip_seconds, image_size)``.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import numpy.typing as npt
 
@@ -29,6 +31,7 @@ from acquisition.sim.clip import (
 )
 from acquisition.sim.errors import SimulationError
 from acquisition.sim.operator import OperatorPlan, plan_operator
+from acquisition.sim.render_tool_plan import ToolPlan
 from acquisition.sim.rig import rig_layout
 from acquisition.sim.scenes import Physics, SceneTrack
 from acquisition.sim.scenes import interp_columns as _interp
@@ -210,8 +213,7 @@ def simulate_clip(
     )
     scene = SceneTrack(clip, kin, physics, t_cam)
 
-    def render(i: int) -> npt.NDArray[np.uint8]:
-        return np.asarray(camera.render(scene(i), i), dtype=np.uint8)
+    render = _FrameRenderer(camera, scene, layout.rcm_stage_m)
 
     return SimulatedClip(
         clip=clip,
@@ -224,6 +226,29 @@ def simulate_clip(
         scene=scene,
         render=render,
     )
+
+
+class _FrameRenderer:
+    """``render(i)``: camera frame ``i`` of a clip, the instrument's drawing of every frame
+    planned at once on the first call (thread-safe: frames render on several threads)."""
+
+    def __init__(self, camera: SimCamera, scenes: SceneTrack, rcm_m: F64) -> None:
+        self._camera = camera
+        self._scenes = scenes
+        self._rcm = rcm_m
+        self._plan: ToolPlan | None = None
+        self._lock = threading.Lock()
+
+    def _tool_plan(self) -> ToolPlan:
+        with self._lock:
+            if self._plan is None:
+                f = self._scenes.frames
+                self._plan = self._camera.plan_tool(f.tip, f.rotation, self._rcm, f.jaw)
+            return self._plan
+
+    def __call__(self, i: int) -> npt.NDArray[np.uint8]:
+        scene = self._scenes(i)
+        return np.asarray(self._camera.render(scene, i, self._tool_plan(), i), np.uint8)
 
 
 def _checked_size(

@@ -91,3 +91,26 @@ def test_moving_average_equals_scipys_uniform_filter(n: int, size: int) -> None:
     x = np.cumsum(rng.normal(size=(n, 6)), axis=0) * 0.01
     want = uniform_filter1d(x, size=size, axis=0, mode="nearest")
     np.testing.assert_allclose(moving_average(x, size), want, rtol=0, atol=1e-12)
+
+
+def test_frames_drawn_from_the_clips_plan_equal_those_planned_one_by_one() -> None:
+    """A clip plans its instrument's drawing for all frames at once; planning one scene alone
+    (as ``SimCamera.render`` does without a plan) draws the same picture."""
+    from acquisition.sim.camera import SimCamera
+
+    name = ClipName.parse("C_M1_T2_01")
+    clip = simulate_clip(name, seed=5, clip_seconds=4.0, image_size=(160, 90))
+    camera = SimCamera(name.configuration, name.material, name.tool, 160, 90, seed=11)
+    frames = range(0, len(clip.camera.t_s), 9)
+    planned = camera.plan_tool(
+        np.stack([clip.scene(i).tip_position_m for i in frames]),
+        np.stack([clip.scene(i).tip_rotation for i in frames]),
+        clip.scene(0).rcm_position_m,
+        np.array([clip.scene(i).jaw_angle_rad for i in frames]),
+    )
+    for k, i in enumerate(frames):
+        alone = camera.render(clip.scene(i), i).astype(np.int16)
+        batch = camera.render(clip.scene(i), i, planned, k).astype(np.int16)
+        # The same but for rounding in the last bits of a vertex (a pixel's edge coverage).
+        assert np.abs(alone - batch).max() <= 8, i
+        assert np.count_nonzero(alone != batch) <= 0.001 * alone.size, i
