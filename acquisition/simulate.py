@@ -9,6 +9,7 @@ clips over a process pool.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import (
@@ -105,7 +106,7 @@ class _FrameMaker:
         clip: SimulatedClip,
         encoding: str,
         now: Callable[[], float],
-        ahead: int = 6,
+        ahead: int = 12,
         workers: int = 2,
     ) -> None:
         self.clip = clip
@@ -117,11 +118,20 @@ class _FrameMaker:
             max_workers=max(1, workers), thread_name_prefix="sim-frames"
         )
         self._pending: deque[Future[tuple[bytes, float, float]]] = deque()
+        self._first = threading.Event()
         self._next = 0
 
     def _make(self, i: int) -> tuple[bytes, float, float]:
+        if i > 0:
+            # The first frame builds the view's static scene and the clip's tool plan, which
+            # the others share: wait for it rather than build them twice.
+            self._first.wait()
         r0 = self.now()
-        image = self.clip.render(i)
+        try:
+            image = self.clip.render(i)
+        finally:
+            if i == 0:
+                self._first.set()
         r1 = self.now()
         data = encode_frame(image, self.encoding)
         return data, r1 - r0, self.now() - r1
@@ -132,11 +142,6 @@ class _FrameMaker:
             self._next += 1
 
     def __enter__(self) -> _FrameMaker:
-        # The first frame alone: it builds the view's static scene, which the others share.
-        if self.count:
-            self._pending.append(self._pool.submit(self._make, 0))
-            self._next = 1
-            self._pending[0].result()
         self._fill()
         return self
 
@@ -176,63 +181,67 @@ def write_simulated_session(
 
     now = clock or time.perf_counter
     t0 = now()
-    info = SessionInfo(
-        clip=clip.clip,
-        operator=operator,
-        notes="simulated session (forcekit simulated rig)",
-        start_time_ns=clip.truth.start_time_ns,
-        rig=clip.geometry,
-        devices=dict(SIM_DEVICES),
-        software_version=software_version(),
-        simulated=True,
-        latency_s=simulated_latencies(clip),
-    )
-    streams: dict[str, tuple[np.ndarray, Iterator[bytes] | None]] = {
-        topics.FORCE: (clip.force.host_receive_ns, force_messages(clip)),
-        topics.SIM_CONTACT: (
-            clip.truth.start_time_ns + np.round(clip.contact.t_s * 1e9).astype(np.int64),
-            contact_messages(clip),
-        ),
-        topics.CAMERA_IMAGE: (clip.camera.host_receive_ns, None),
-    }
-    for topic, msgs in psm_messages(clip).items():
-        streams[topic] = (clip.psm.host_receive_ns, msgs)
-    names = list(streams)
-    times = np.concatenate([streams[n][0] for n in names])
-    which = np.concatenate([np.full(len(streams[n][0]), k) for k, n in enumerate(names)])
-    order = np.argsort(times, kind="stable")
-    cam = clip.camera
-    render_s = encode_s = 0.0
-    frames = 0
-    seq = {n: 0 for n in names}
-    with SessionWriter(path, info) as writer, _FrameMaker(clip, encoding, now) as frame_stream:
-        writer.add_simulation_truth(clip.truth)
-        writer.add_attachment(
-            "simulation.json",
-            clip.truth.model_dump_json(indent=2).encode(),
-            "application/json",
-            time_ns=clip.truth.start_time_ns,
+    # Frames start first: their threads render and encode while this one sets up.
+    with _FrameMaker(clip, encoding, now) as frame_stream:
+        info = SessionInfo(
+            clip=clip.clip,
+            operator=operator,
+            notes="simulated session (forcekit simulated rig)",
+            start_time_ns=clip.truth.start_time_ns,
+            rig=clip.geometry,
+            devices=dict(SIM_DEVICES),
+            software_version=software_version(),
+            simulated=True,
+            latency_s=simulated_latencies(clip),
         )
-        for log_ns, k in zip(times[order].tolist(), which[order].tolist(), strict=True):
-            topic = names[k]
-            i = seq[topic]
-            seq[topic] = i + 1
-            if topic == topics.CAMERA_IMAGE:
-                data, r_s, e_s = next(frame_stream)
-                render_s += r_s
-                encode_s += e_s
-                frame_index = int(cam.frame_index[i])
-                writer.write_image(topic, data, encoding, log_ns, sequence=frame_index)
-                info_json = frame_info_message(clip, i, encoding)
-                writer.write_json(topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index)
-                frames += 1
-            else:
-                gen = streams[topic][1]
-                if gen is None:  # pragma: no cover - only the camera has no generator
-                    continue
-                writer.write_json(topic, next(gen), log_ns, sequence=i)
-        messages = writer.messages_written
-        final = writer.finish()
+        streams: dict[str, tuple[np.ndarray, Iterator[bytes] | None]] = {
+            topics.FORCE: (clip.force.host_receive_ns, force_messages(clip)),
+            topics.SIM_CONTACT: (
+                clip.truth.start_time_ns + np.round(clip.contact.t_s * 1e9).astype(np.int64),
+                contact_messages(clip),
+            ),
+            topics.CAMERA_IMAGE: (clip.camera.host_receive_ns, None),
+        }
+        for topic, msgs in psm_messages(clip).items():
+            streams[topic] = (clip.psm.host_receive_ns, msgs)
+        names = list(streams)
+        times = np.concatenate([streams[n][0] for n in names])
+        which = np.concatenate([np.full(len(streams[n][0]), k) for k, n in enumerate(names)])
+        order = np.argsort(times, kind="stable")
+        cam = clip.camera
+        render_s = encode_s = 0.0
+        frames = 0
+        seq = {n: 0 for n in names}
+        with SessionWriter(path, info) as writer:
+            writer.add_simulation_truth(clip.truth)
+            writer.add_attachment(
+                "simulation.json",
+                clip.truth.model_dump_json(indent=2).encode(),
+                "application/json",
+                time_ns=clip.truth.start_time_ns,
+            )
+            for log_ns, k in zip(times[order].tolist(), which[order].tolist(), strict=True):
+                topic = names[k]
+                i = seq[topic]
+                seq[topic] = i + 1
+                if topic == topics.CAMERA_IMAGE:
+                    data, r_s, e_s = next(frame_stream)
+                    render_s += r_s
+                    encode_s += e_s
+                    frame_index = int(cam.frame_index[i])
+                    writer.write_image(topic, data, encoding, log_ns, sequence=frame_index)
+                    info_json = frame_info_message(clip, i, encoding)
+                    writer.write_json(
+                        topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index
+                    )
+                    frames += 1
+                else:
+                    gen = streams[topic][1]
+                    if gen is None:  # pragma: no cover - only the camera has no generator
+                        continue
+                    writer.write_json(topic, next(gen), log_ns, sequence=i)
+            messages = writer.messages_written
+            final = writer.finish()
     return WriteStats(final, messages, frames, render_s, encode_s, now() - t0)
 
 

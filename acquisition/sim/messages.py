@@ -57,28 +57,33 @@ def _rows(column: np.ndarray) -> list[bytes]:
     return rows
 
 
+#: Rows serialised per call: enough that a call's overhead is nothing, few enough that the
+#: writer starts at once and the text of a long clip is never all in memory.
+BLOCK_ROWS = 4096
+
+
 def _encoded(
     columns: Sequence[np.ndarray],
     template: bytes,
     fields: Callable[..., dict[str, object]],
     *,
-    numbered: bool = False,
     fast: bool = True,
 ) -> Iterator[bytes]:
-    """One stream's messages, a row of ``columns`` each, with the row's number from 1 appended
-    when ``numbered``: ``template % row`` (each column's row as JSON text; a 2-D column's goes
-    inside the template's brackets) when ``fast`` and every column is in the templates' domain,
-    else ``_dumps(fields(*row))`` with the row as Python values (a 2-D column gives a list)."""
-    count = len(columns[0])
+    """One stream's messages, a row of ``columns`` each: ``template % row`` (each column's row
+    as JSON text; a 2-D column's goes inside the template's brackets) when ``fast`` and every
+    column is in the templates' domain, else ``_dumps(fields(*row))`` with the row as Python
+    values (a 2-D column gives a list). Lazy: ``BLOCK_ROWS`` rows at a time."""
     if fast and _fast_ok(*columns):
-        texts = [_rows(c) for c in columns]
-        if numbered:
-            texts.append(_rows(np.arange(1, count + 1, dtype=np.int64)))
-        return iter([template % row for row in zip(*texts, strict=True)])
-    values: list[Sequence[object]] = [c.tolist() for c in columns]
-    if numbered:
-        values.append(range(1, count + 1))
+        return _templated(columns, template)
+    values = [c.tolist() for c in columns]
     return (_dumps(fields(*row)) for row in zip(*values, strict=True))
+
+
+def _templated(columns: Sequence[np.ndarray], template: bytes) -> Iterator[bytes]:
+    count = len(columns[0])
+    for start in range(0, count, BLOCK_ROWS):
+        texts = [_rows(c[start : start + BLOCK_ROWS]) for c in columns]
+        yield from [template % row for row in zip(*texts, strict=True)]
 
 
 #: The templates: ``%s`` per column, in column order; a 2-D column's inside brackets.

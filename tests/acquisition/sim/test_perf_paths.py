@@ -114,3 +114,11 @@ def test_frames_drawn_from_the_clips_plan_equal_those_planned_one_by_one() -> No
         # The same but for rounding in the last bits of a vertex (a pixel's edge coverage).
         assert np.abs(alone - batch).max() <= 8, i
         assert np.count_nonzero(alone != batch) <= 0.001 * alone.size, i
+
+
+def test_messages_do_not_depend_on_the_serialisation_block(
+    clip: SimulatedClip, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    whole = _all_messages(clip)
+    monkeypatch.setattr(messages, "BLOCK_ROWS", 7)  # blocks that end mid-stream, unevenly
+    assert _all_messages(clip) == whole
