@@ -21,6 +21,7 @@ only draws the sensor noise and flicker.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import cv2
@@ -54,6 +55,33 @@ WHITE_BALANCE_SIGMA = 0.012
 _NOISE_MARGIN = 32
 #: The grade map's 255 stands for this gain, so exposure above 1 does not clip it.
 _GRADE_HEADROOM = 1.15
+
+
+_MASK64 = 0xFFFF_FFFF_FFFF_FFFF
+
+
+def _mix64(x: int) -> int:
+    """SplitMix64's finaliser: a 64-bit integer hashed to one with every bit well mixed."""
+    x = ((x ^ (x >> 30)) * 0xBF58_476D_1CE4_E5B9) & _MASK64
+    x = ((x ^ (x >> 27)) * 0x94D0_49BB_1331_11EB) & _MASK64
+    return x ^ (x >> 31)
+
+
+def frame_draws(seed: int, frame_index: int) -> tuple[float, int, int]:
+    """Frame ``frame_index``'s own random draws: a standard normal (its flicker) and the noise
+    window's offset (x, y), each in 0 .. ``_NOISE_MARGIN``.
+
+    A hash of (seed, frame) rather than a generator seeded per frame: a few microseconds
+    instead of a hundred, and any frame is drawn without the ones before it.
+    """
+    key = _mix64((seed & _MASK64) ^ 0x5E45_F11C)
+    h1 = _mix64((key + (frame_index & _MASK64) * 0x9E37_79B9_7F4A_7C15) & _MASK64)
+    h2 = _mix64((h1 + 0x9E37_79B9_7F4A_7C15) & _MASK64)
+    u1 = ((h1 >> 11) + 1) / 2.0**53  # (0, 1]
+    u2 = (h2 >> 11) / 2.0**53  # [0, 1)
+    normal = math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    span = _NOISE_MARGIN + 1
+    return normal, (h2 & 0xFFFF) % span, ((h2 >> 16) & 0xFFFF) % span
 
 
 @lru_cache(maxsize=8)
@@ -173,11 +201,9 @@ class SimCamera:
         draw_tool(frame, plan, planned, buried)
         if self._blur_sigma > 0.0:
             frame = np.asarray(cv2.GaussianBlur(frame, (3, 3), self._blur_sigma), np.uint8)
-        rng = np.random.default_rng([self.seed, int(frame_index) & 0xFFFF_FFFF_FFFF_FFFF])
-        gain = 1.0 + float(np.clip(rng.normal(0.0, FLICKER_SIGMA), -3 * FLICKER_SIGMA,
-                                   3 * FLICKER_SIGMA))  # fmt: skip
+        flicker, ox, oy = frame_draws(self.seed, frame_index)
+        gain = 1.0 + FLICKER_SIGMA * min(max(flicker, -3.0), 3.0)
         lit = cv2.multiply(frame, grade, scale=gain * _GRADE_HEADROOM / 255.0)
-        ox, oy = (int(v) for v in rng.integers(0, _NOISE_MARGIN + 1, 2))
         win = np.s_[oy : oy + self.height, ox : ox + self.width]
         noisy = cv2.subtract(cv2.add(lit, noise_pos[win]), noise_neg[win])
         out: U8 = np.asarray(noisy, np.uint8)

@@ -309,3 +309,18 @@ def test_a_press_off_the_tissue_changes_nothing_but_the_noise() -> None:
     rest = render(camera, _tool_far_away(make_scene(tip_height_m=0.03)))
     off = render(camera, _tool_far_away(make_scene(contact_m=(0.2, 0.2), indentation_m=0.005)))
     assert np.array_equal(rest, off)
+
+
+def test_per_frame_draws_are_standard_normal_flicker_and_uniform_offsets() -> None:
+    from acquisition.sim.camera import _NOISE_MARGIN, frame_draws
+
+    draws = [frame_draws(11, i) for i in range(20_000)]
+    flicker = np.array([d[0] for d in draws])
+    offsets = np.array([d[1:] for d in draws])
+    assert abs(float(flicker.mean())) < 0.03 and abs(float(flicker.std()) - 1.0) < 0.03
+    assert abs(float(np.mean(np.abs(flicker) > 1.96)) - 0.05) < 0.01  # normal tails
+    assert offsets.min() == 0 and offsets.max() == _NOISE_MARGIN
+    counts = np.bincount(offsets.ravel(), minlength=_NOISE_MARGIN + 1)
+    assert counts.min() > 0.8 * counts.mean()
+    assert abs(float(np.corrcoef(offsets[:, 0], offsets[:, 1])[0, 1])) < 0.03
+    assert frame_draws(11, 5) == frame_draws(11, 5) != frame_draws(12, 5)
