@@ -208,10 +208,17 @@ def write_simulated_session(
         times = np.concatenate([streams[n][0] for n in names])
         which = np.concatenate([np.full(len(streams[n][0]), k) for k, n in enumerate(names)])
         order = np.argsort(times, kind="stable")
+        which = which[order]
+        # Each message's place in its own stream: a stream's messages go out in stream order,
+        # each at the next of that stream's receive times in time order.
+        place = np.empty_like(which)
+        for k in range(len(names)):
+            mine = which == k
+            place[mine] = np.arange(np.count_nonzero(mine))
+        gens = [streams[n][1] for n in names]  # None: the camera, whose frames come made
         cam = clip.camera
         render_s = encode_s = 0.0
         frames = 0
-        seq = {n: 0 for n in names}
         with SessionWriter(path, info) as writer:
             writer.add_simulation_truth(clip.truth)
             writer.add_attachment(
@@ -220,26 +227,21 @@ def write_simulated_session(
                 "application/json",
                 time_ns=clip.truth.start_time_ns,
             )
-            for log_ns, k in zip(times[order].tolist(), which[order].tolist(), strict=True):
-                topic = names[k]
-                i = seq[topic]
-                seq[topic] = i + 1
-                if topic == topics.CAMERA_IMAGE:
-                    data, r_s, e_s = next(frame_stream)
-                    render_s += r_s
-                    encode_s += e_s
-                    frame_index = int(cam.frame_index[i])
-                    writer.write_image(topic, data, encoding, log_ns, sequence=frame_index)
-                    info_json = frame_info_message(clip, i, encoding)
-                    writer.write_json(
-                        topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index
-                    )
-                    frames += 1
-                else:
-                    gen = streams[topic][1]
-                    if gen is None:  # pragma: no cover - only the camera has no generator
-                        continue
-                    writer.write_json(topic, next(gen), log_ns, sequence=i)
+            write_json = writer.write_json
+            rows = zip(times[order].tolist(), which.tolist(), place.tolist(), strict=True)
+            for log_ns, k, i in rows:
+                gen = gens[k]
+                if gen is not None:
+                    write_json(names[k], next(gen), log_ns, i)
+                    continue
+                data, r_s, e_s = next(frame_stream)
+                render_s += r_s
+                encode_s += e_s
+                frame_index = int(cam.frame_index[i])
+                writer.write_image(names[k], data, encoding, log_ns, sequence=frame_index)
+                info_json = frame_info_message(clip, i, encoding)
+                write_json(topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index)
+                frames += 1
             messages = writer.messages_written
             final = writer.finish()
     return WriteStats(final, messages, frames, render_s, encode_s, now() - t0)
