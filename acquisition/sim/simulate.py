@@ -228,27 +228,37 @@ def simulate_clip(
     )
 
 
+#: Frames whose instrument is planned together: numpy's per-call cost spread over many frames,
+#: while the first frame of a live playback waits for a block's plan only, not the clip's.
+PLAN_BLOCK_FRAMES = 256
+
+
 class _FrameRenderer:
-    """``render(i)``: camera frame ``i`` of a clip, the instrument's drawing of every frame
-    planned at once on the first call (thread-safe: frames render on several threads)."""
+    """``render(i)``: camera frame ``i`` of a clip, the instrument's drawing planned for
+    ``PLAN_BLOCK_FRAMES`` frames at once when the first of them is asked for (thread-safe:
+    frames render on several threads)."""
 
     def __init__(self, camera: SimCamera, scenes: SceneTrack, rcm_m: F64) -> None:
         self._camera = camera
         self._scenes = scenes
         self._rcm = rcm_m
-        self._plan: ToolPlan | None = None
+        self._plans: dict[int, ToolPlan] = {}
         self._lock = threading.Lock()
 
-    def _tool_plan(self) -> ToolPlan:
+    def _tool_plan(self, block: int) -> ToolPlan:
         with self._lock:
-            if self._plan is None:
+            plan = self._plans.get(block)
+            if plan is None:
                 f = self._scenes.frames
-                self._plan = self._camera.plan_tool(f.tip, f.rotation, self._rcm, f.jaw)
-            return self._plan
+                rows = slice(block * PLAN_BLOCK_FRAMES, (block + 1) * PLAN_BLOCK_FRAMES)
+                plan = self._camera.plan_tool(f.tip[rows], f.rotation[rows], self._rcm, f.jaw[rows])
+                self._plans[block] = plan
+            return plan
 
     def __call__(self, i: int) -> npt.NDArray[np.uint8]:
         scene = self._scenes(i)
-        return np.asarray(self._camera.render(scene, i, self._tool_plan(), i), np.uint8)
+        block, k = divmod(i, PLAN_BLOCK_FRAMES)
+        return np.asarray(self._camera.render(scene, i, self._tool_plan(block), k), np.uint8)
 
 
 def _checked_size(

@@ -122,3 +122,16 @@ def test_messages_do_not_depend_on_the_serialisation_block(
     whole = _all_messages(clip)
     monkeypatch.setattr(messages, "BLOCK_ROWS", 7)  # blocks that end mid-stream, unevenly
     assert _all_messages(clip) == whole
+
+
+def test_frames_do_not_depend_on_the_planning_block(monkeypatch: pytest.MonkeyPatch) -> None:
+    from acquisition.sim import simulate as sim_clip
+
+    name = ClipName.parse("C_M1_T1_01")
+    whole = simulate_clip(name, seed=2, clip_seconds=1.0, image_size=(64, 36))
+    monkeypatch.setattr(sim_clip, "PLAN_BLOCK_FRAMES", 7)  # blocks that end mid-clip
+    blocks = simulate_clip(name, seed=2, clip_seconds=1.0, image_size=(64, 36))
+    for i in (0, 6, 7, 8, 20, len(whole.camera.t_s) - 1):
+        a, b = whole.render(i).astype(np.int16), blocks.render(i).astype(np.int16)
+        assert np.abs(a - b).max() <= 8, i
+        assert np.count_nonzero(a != b) <= 0.001 * a.size, i
