@@ -6,7 +6,8 @@ deflate) spends nearly all its time in zlib's deflate. This writes the same kind
 ``isal`` package) at its level 1: on the simulated rig's noisy frames about 3× faster than
 zlib's Huffman-only coding (320 × 180: 0.7 against 2.1 ms; 960 × 540: 9 against 18-28 ms on
 this 2-core machine) for about 7 % more bytes. Every PNG reader decodes it to the same pixels;
-ISA-L and the filter arithmetic release the GIL, so frames encode beside the writer's thread.
+ISA-L (its deflate and its CRC-32) and the filter arithmetic release the GIL, so frames encode
+beside the writer's thread.
 """
 
 from __future__ import annotations
@@ -29,13 +30,11 @@ _FILTER_UP = 2
 _IEND = struct.pack(">I", 0) + b"IEND" + struct.pack(">I", zlib.crc32(b"IEND"))
 
 
-def _chunk(kind: bytes, data: bytes) -> bytes:
-    return (
-        struct.pack(">I", len(data))
-        + kind
-        + data
-        + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
-    )
+def _chunk(kind: bytes, data: bytes) -> tuple[bytes, bytes, bytes, bytes]:
+    """A chunk's four parts (length, type, data, CRC of type and data), to be joined once:
+    the IDAT's data is most of a frame, and is copied only by that join."""
+    crc = isal_zlib.crc32(data, isal_zlib.crc32(kind))
+    return struct.pack(">I", len(data)), kind, data, struct.pack(">I", crc)
 
 
 def encode_png(image: np.ndarray[Any, Any]) -> bytes:
@@ -51,4 +50,4 @@ def encode_png(image: np.ndarray[Any, Any]) -> bytes:
     np.subtract(rgb[1:], rgb[:-1], out=rows[1:, 1:])
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)  # 8-bit RGB, no interlace
     idat = isal_zlib.compress(rows, ISAL_LEVEL)
-    return b"".join((_SIGNATURE, _chunk(b"IHDR", ihdr), _chunk(b"IDAT", idat), _IEND))
+    return b"".join((_SIGNATURE, *_chunk(b"IHDR", ihdr), *_chunk(b"IDAT", idat), _IEND))
