@@ -5,9 +5,9 @@ wrenches, the true contact wrench, and the PSM's joint states, pose, twist, wren
 Jacobian. The camera's frames are not here: they are rendered and encoded beside the writer.
 
 Each message type is written twice on purpose, as a bytes template (fast) and as the dict
-``json.dumps`` serialises (the reference). The fast path serialises each column of a whole
-stream in one call of pydantic-core's JSON encoder (a float in about 75 ns, its shortest
-round-trip spelling), splits the text into rows, and fills one template per message: about 5×
+``json.dumps`` serialises (the reference). The fast path serialises a block of each column of a
+stream in one call of orjson straight from the numpy array (a float in about 45 ns, its shortest
+round-trip spelling), splits the text into rows, and fills one template per message: about 6×
 faster than formatting each message in Python. Its numbers parse to the very floats and ints
 the dicts hold (it spells ``1e-7`` where Python writes ``1e-07``); a stream with a non-finite
 value (JSON's NaN/Infinity spelling) or a value of another type takes the dicts. Tests compare
@@ -20,7 +20,7 @@ import json
 from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
-from pydantic_core import to_json
+import orjson
 
 from acquisition.sim.clip import SimulatedClip
 from schemas import topics
@@ -50,7 +50,7 @@ def _rows(column: np.ndarray) -> list[bytes]:
     flat = column.reshape(n, -1) if column.ndim > 1 else column
     if flat.ndim == 2 and flat.shape[1] == 0:
         return [b""] * n
-    text = to_json(flat.tolist())
+    text = orjson.dumps(np.ascontiguousarray(flat), option=orjson.OPT_SERIALIZE_NUMPY)
     rows = text[2:-2].split(b"],[") if flat.ndim == 2 else text[1:-1].split(b",")
     if len(rows) != n:  # pragma: no cover - numbers never hold the separators
         raise ValueError(f"JSON of a {column.shape} column split into {len(rows)} rows")
