@@ -259,12 +259,36 @@ class SimulateJob:
     encoding: str
 
 
+def _build_quietly(build: Callable[..., object], *args: object) -> None:
+    """``build(*args)`` for its cache, its errors left to the caller that needs the result (a
+    bad image size is refused, with its message, by the simulation)."""
+    try:
+        build(*args)
+    except Exception:  # raised again, and reported, where the result is used
+        return
+
+
 def run_job(job: SimulateJob) -> WriteStats:
     """Simulate and write one clip (the unit of work of a worker process)."""
     from acquisition.sim import simulate_clip
+    from acquisition.sim.render_stage import static_scene
 
     name = ClipName.parse(job.clip)
-    clip = simulate_clip(name, seed=job.seed, clip_seconds=job.clip_seconds, image_size=job.size)
+    # The view's still picture (textures, lit tissue: numpy and OpenCV work that releases the
+    # GIL) is built beside the physics, so the first frame does not wait for it.
+    still = threading.Thread(
+        target=_build_quietly,
+        args=(static_scene, name.configuration, name.material, *job.size),
+        name="sim-static-scene",
+        daemon=True,
+    )
+    still.start()
+    try:
+        clip = simulate_clip(
+            name, seed=job.seed, clip_seconds=job.clip_seconds, image_size=job.size
+        )
+    finally:
+        still.join()
     return write_simulated_session(
         clip, Path(job.out_dir) / f"{name.name}.mcap", encoding=job.encoding
     )
