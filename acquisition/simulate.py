@@ -9,6 +9,7 @@ clips over a process pool.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import (
@@ -32,6 +33,7 @@ from acquisition.sim.messages import (
     frame_info_message,
     psm_messages,
 )
+from acquisition.sim.png import encode_png
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
@@ -83,30 +85,55 @@ class WriteStats:
     total_s: float
 
 
+def encode_frame(image: np.ndarray, encoding: str) -> bytes:
+    """A simulated frame's bytes: PNG through ``acquisition.sim.png`` (lossless, ~3× faster
+    than the recorder's OpenCV PNG), JPEG as the recorder encodes it."""
+    if encoding == "png":
+        return encode_png(image)
+    return encode_image(image, encoding)
+
+
 class _FrameMaker:
-    """The clip's camera frames, rendered and encoded in order on a second thread, up to
-    ``ahead`` frames before the writer asks for them: OpenCV's drawing and PNG encoder release
-    the GIL, so they run beside the message serialisation and writing of the main thread.
-    Yields (encoded bytes, render s, encode s) per frame; the bytes are those of rendering and
-    encoding in the main thread."""
+    """The clip's camera frames, rendered and encoded in order on ``workers`` threads, up to
+    ``ahead`` frames before the writer asks for them: OpenCV's drawing and the PNG encoder
+    release the GIL, so they run beside the message serialisation and writing of the main
+    thread, and one frame's encoding beside the next one's rendering. Yields (encoded bytes,
+    render s, encode s) per frame; the bytes are those of rendering and encoding in the main
+    thread."""
 
     def __init__(
-        self, clip: SimulatedClip, encoding: str, now: Callable[[], float], ahead: int = 4
+        self,
+        clip: SimulatedClip,
+        encoding: str,
+        now: Callable[[], float],
+        ahead: int = 12,
+        workers: int = 2,
     ) -> None:
         self.clip = clip
         self.encoding = encoding
         self.now = now
         self.ahead = max(1, ahead)
         self.count = len(clip.camera.host_receive_ns)
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-frames")
+        self._pool = ThreadPoolExecutor(
+            max_workers=max(1, workers), thread_name_prefix="sim-frames"
+        )
         self._pending: deque[Future[tuple[bytes, float, float]]] = deque()
+        self._first = threading.Event()
         self._next = 0
 
     def _make(self, i: int) -> tuple[bytes, float, float]:
+        if i > 0:
+            # The first frame builds the view's static scene and the clip's tool plan, which
+            # the others share: wait for it rather than build them twice.
+            self._first.wait()
         r0 = self.now()
-        image = self.clip.render(i)
+        try:
+            image = self.clip.render(i)
+        finally:
+            if i == 0:
+                self._first.set()
         r1 = self.now()
-        data = encode_image(image, self.encoding)
+        data = encode_frame(image, self.encoding)
         return data, r1 - r0, self.now() - r1
 
     def _fill(self) -> None:
@@ -154,63 +181,69 @@ def write_simulated_session(
 
     now = clock or time.perf_counter
     t0 = now()
-    info = SessionInfo(
-        clip=clip.clip,
-        operator=operator,
-        notes="simulated session (forcekit simulated rig)",
-        start_time_ns=clip.truth.start_time_ns,
-        rig=clip.geometry,
-        devices=dict(SIM_DEVICES),
-        software_version=software_version(),
-        simulated=True,
-        latency_s=simulated_latencies(clip),
-    )
-    streams: dict[str, tuple[np.ndarray, Iterator[bytes] | None]] = {
-        topics.FORCE: (clip.force.host_receive_ns, force_messages(clip)),
-        topics.SIM_CONTACT: (
-            clip.truth.start_time_ns + np.round(clip.contact.t_s * 1e9).astype(np.int64),
-            contact_messages(clip),
-        ),
-        topics.CAMERA_IMAGE: (clip.camera.host_receive_ns, None),
-    }
-    for topic, msgs in psm_messages(clip).items():
-        streams[topic] = (clip.psm.host_receive_ns, msgs)
-    names = list(streams)
-    times = np.concatenate([streams[n][0] for n in names])
-    which = np.concatenate([np.full(len(streams[n][0]), k) for k, n in enumerate(names)])
-    order = np.argsort(times, kind="stable")
-    cam = clip.camera
-    render_s = encode_s = 0.0
-    frames = 0
-    seq = {n: 0 for n in names}
-    with SessionWriter(path, info) as writer, _FrameMaker(clip, encoding, now) as frame_stream:
-        writer.add_simulation_truth(clip.truth)
-        writer.add_attachment(
-            "simulation.json",
-            clip.truth.model_dump_json(indent=2).encode(),
-            "application/json",
-            time_ns=clip.truth.start_time_ns,
+    # Frames start first: their threads render and encode while this one sets up.
+    with _FrameMaker(clip, encoding, now) as frame_stream:
+        info = SessionInfo(
+            clip=clip.clip,
+            operator=operator,
+            notes="simulated session (forcekit simulated rig)",
+            start_time_ns=clip.truth.start_time_ns,
+            rig=clip.geometry,
+            devices=dict(SIM_DEVICES),
+            software_version=software_version(),
+            simulated=True,
+            latency_s=simulated_latencies(clip),
         )
-        for log_ns, k in zip(times[order].tolist(), which[order].tolist(), strict=True):
-            topic = names[k]
-            i = seq[topic]
-            seq[topic] = i + 1
-            if topic == topics.CAMERA_IMAGE:
+        streams: dict[str, tuple[np.ndarray, Iterator[bytes] | None]] = {
+            topics.FORCE: (clip.force.host_receive_ns, force_messages(clip)),
+            topics.SIM_CONTACT: (
+                clip.truth.start_time_ns + np.round(clip.contact.t_s * 1e9).astype(np.int64),
+                contact_messages(clip),
+            ),
+            topics.CAMERA_IMAGE: (clip.camera.host_receive_ns, None),
+        }
+        for topic, msgs in psm_messages(clip).items():
+            streams[topic] = (clip.psm.host_receive_ns, msgs)
+        names = list(streams)
+        times = np.concatenate([streams[n][0] for n in names])
+        which = np.concatenate([np.full(len(streams[n][0]), k) for k, n in enumerate(names)])
+        order = np.argsort(times, kind="stable")
+        which = which[order]
+        # Each message's place in its own stream: a stream's messages go out in stream order,
+        # each at the next of that stream's receive times in time order.
+        place = np.empty_like(which)
+        for k in range(len(names)):
+            mine = which == k
+            place[mine] = np.arange(np.count_nonzero(mine))
+        gens = [streams[n][1] for n in names]  # None: the camera, whose frames come made
+        cam = clip.camera
+        render_s = encode_s = 0.0
+        frames = 0
+        with SessionWriter(path, info) as writer:
+            writer.add_simulation_truth(clip.truth)
+            writer.add_attachment(
+                "simulation.json",
+                clip.truth.model_dump_json(indent=2).encode(),
+                "application/json",
+                time_ns=clip.truth.start_time_ns,
+            )
+            write_json = writer.write_json
+            rows = zip(times[order].tolist(), which.tolist(), place.tolist(), strict=True)
+            for log_ns, k, i in rows:
+                gen = gens[k]
+                if gen is not None:
+                    write_json(names[k], next(gen), log_ns, i)
+                    continue
                 data, r_s, e_s = next(frame_stream)
                 render_s += r_s
                 encode_s += e_s
                 frame_index = int(cam.frame_index[i])
-                writer.write_image(topic, data, encoding, log_ns, sequence=frame_index)
+                writer.write_image(names[k], data, encoding, log_ns, sequence=frame_index)
                 info_json = frame_info_message(clip, i, encoding)
-                writer.write_json(topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index)
+                write_json(topics.CAMERA_FRAME_INFO, info_json, log_ns, sequence=frame_index)
                 frames += 1
-            else:
-                gen = streams[topic][1]
-                if gen is None:  # pragma: no cover - only the camera has no generator
-                    continue
-                writer.write_json(topic, next(gen), log_ns, sequence=i)
-        messages = writer.messages_written
-        final = writer.finish()
+            messages = writer.messages_written
+            final = writer.finish()
     return WriteStats(final, messages, frames, render_s, encode_s, now() - t0)
 
 
@@ -226,12 +259,36 @@ class SimulateJob:
     encoding: str
 
 
+def _build_quietly(build: Callable[..., object], *args: object) -> None:
+    """``build(*args)`` for its cache, its errors left to the caller that needs the result (a
+    bad image size is refused, with its message, by the simulation)."""
+    try:
+        build(*args)
+    except Exception:  # raised again, and reported, where the result is used
+        return
+
+
 def run_job(job: SimulateJob) -> WriteStats:
     """Simulate and write one clip (the unit of work of a worker process)."""
     from acquisition.sim import simulate_clip
+    from acquisition.sim.render_stage import static_scene
 
     name = ClipName.parse(job.clip)
-    clip = simulate_clip(name, seed=job.seed, clip_seconds=job.clip_seconds, image_size=job.size)
+    # The view's still picture (textures, lit tissue: numpy and OpenCV work that releases the
+    # GIL) is built beside the physics, so the first frame does not wait for it.
+    still = threading.Thread(
+        target=_build_quietly,
+        args=(static_scene, name.configuration, name.material, *job.size),
+        name="sim-static-scene",
+        daemon=True,
+    )
+    still.start()
+    try:
+        clip = simulate_clip(
+            name, seed=job.seed, clip_seconds=job.clip_seconds, image_size=job.size
+        )
+    finally:
+        still.join()
     return write_simulated_session(
         clip, Path(job.out_dir) / f"{name.name}.mcap", encoding=job.encoding
     )

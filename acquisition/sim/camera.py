@@ -3,7 +3,8 @@
 Each frame is the view's static scene (``render_stage``: drape, platform, tissue, clamps and
 pins, seen from where ``camera_placement`` puts the camera) with the tissue redrawn where the
 tool presses or pulls it (``render_tissue``), the instrument's soft shadow and the instrument
-itself (``render_tool``), then passed through this module's sensor model.
+itself (``render_tool``: planned for many frames at once by ``render_tool_plan``, drawn by
+``render_tool_draw``), then passed through this module's sensor model.
 
 Lighting: one lamp 40° up on the +y side (``render_view.LAMP_POSITION_M``) plus ambient light,
 so a dimple's walls light unevenly and the tool's shadow falls sideways, in view.
@@ -20,6 +21,7 @@ only draws the sensor noise and flicker.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import cv2
@@ -31,7 +33,9 @@ from acquisition.sim.clip import SceneState
 from acquisition.sim.errors import SimulationError
 from acquisition.sim.render_stage import static_scene
 from acquisition.sim.render_tissue import Deformation, render_deformation
-from acquisition.sim.render_tool import buried_pieces, draw_shadow, draw_tool, tool_pose
+from acquisition.sim.render_tool import buried_pieces, tool_pose, tool_poses
+from acquisition.sim.render_tool_draw import draw_shadow, draw_tool
+from acquisition.sim.render_tool_plan import ToolPlan, plan_tool
 from schemas.conditions import Configuration, Material, Tool
 from schemas.rotations import matrix_to_quaternion_one
 from schemas.session import CropBox, Pose
@@ -51,6 +55,33 @@ WHITE_BALANCE_SIGMA = 0.012
 _NOISE_MARGIN = 32
 #: The grade map's 255 stands for this gain, so exposure above 1 does not clip it.
 _GRADE_HEADROOM = 1.15
+
+
+_MASK64 = 0xFFFF_FFFF_FFFF_FFFF
+
+
+def _mix64(x: int) -> int:
+    """SplitMix64's finaliser: a 64-bit integer hashed to one with every bit well mixed."""
+    x = ((x ^ (x >> 30)) * 0xBF58_476D_1CE4_E5B9) & _MASK64
+    x = ((x ^ (x >> 27)) * 0x94D0_49BB_1331_11EB) & _MASK64
+    return x ^ (x >> 31)
+
+
+def frame_draws(seed: int, frame_index: int) -> tuple[float, int, int]:
+    """Frame ``frame_index``'s own random draws: a standard normal (its flicker) and the noise
+    window's offset (x, y), each in 0 .. ``_NOISE_MARGIN``.
+
+    A hash of (seed, frame) rather than a generator seeded per frame: a few microseconds
+    instead of a hundred, and any frame is drawn without the ones before it.
+    """
+    key = _mix64((seed & _MASK64) ^ 0x5E45_F11C)
+    h1 = _mix64((key + (frame_index & _MASK64) * 0x9E37_79B9_7F4A_7C15) & _MASK64)
+    h2 = _mix64((h1 + 0x9E37_79B9_7F4A_7C15) & _MASK64)
+    u1 = ((h1 >> 11) + 1) / 2.0**53  # (0, 1]
+    u2 = (h2 >> 11) / 2.0**53  # [0, 1)
+    normal = math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    span = _NOISE_MARGIN + 1
+    return normal, (h2 & 0xFFFF) % span, ((h2 >> 16) & 0xFFFF) % span
 
 
 @lru_cache(maxsize=8)
@@ -131,8 +162,21 @@ class SimCamera:
         """Pixel coordinates (..., 2) of stage-frame points (..., 3)."""
         return self.view.project(np.asarray(points_m, np.float64))
 
-    def render(self, scene: SceneState, frame_index: int) -> U8:
-        """The camera frame of ``scene``: (height, width, 3) uint8, BGR."""
+    def plan_tool(self, tip_m: F64, tip_rotation: F64, rcm_m: F64, jaw_angle_rad: F64) -> ToolPlan:
+        """The instrument's drawing in ``n`` scenes at once (``render_tool_plan``), given as
+        ``render_tool.tool_poses`` takes them; ``render`` draws one of them."""
+        return plan_tool(self.view, tool_poses(self.tool, tip_m, tip_rotation, rcm_m,
+                                               jaw_angle_rad))  # fmt: skip
+
+    def render(
+        self, scene: SceneState, frame_index: int, plan: ToolPlan | None = None, planned: int = 0
+    ) -> U8:
+        """The camera frame of ``scene``: (height, width, 3) uint8, BGR.
+
+        ``plan`` (from ``plan_tool``), if given, holds the instrument of ``scene`` as its
+        scene ``planned``: a clip plans all its frames at once, which costs far less than
+        planning each (the picture is the same but for rounding in the last bits).
+        """
         if scene.tool != self.tool or scene.material != self.material:
             raise SimulationError(
                 f"camera for {self.material}/{self.tool} asked to render a scene of "
@@ -146,19 +190,20 @@ class SimCamera:
         deformation = Deformation.from_scene(scene)
         if deformation is not None:
             render_deformation(frame, self.view, static.look, deformation)
-        tool = tool_pose(scene)
-        draw_shadow(frame, self.view, tool)
+        if plan is None:
+            plan, planned = plan_tool(self.view, tool_pose(scene)), 0
+        draw_shadow(frame, self.view, plan, planned)
         buried = None
         if deformation is not None:
-            buried = buried_pieces(tool, deformation.surface_height)
-        draw_tool(frame, self.view, tool, buried)
+            pose = plan.pose
+            buried = buried_pieces(pose.jaw_corners[planned], pose.shape,
+                                   deformation.surface_height)  # fmt: skip
+        draw_tool(frame, plan, planned, buried)
         if self._blur_sigma > 0.0:
             frame = np.asarray(cv2.GaussianBlur(frame, (3, 3), self._blur_sigma), np.uint8)
-        rng = np.random.default_rng([self.seed, int(frame_index) & 0xFFFF_FFFF_FFFF_FFFF])
-        gain = 1.0 + float(np.clip(rng.normal(0.0, FLICKER_SIGMA), -3 * FLICKER_SIGMA,
-                                   3 * FLICKER_SIGMA))  # fmt: skip
+        flicker, ox, oy = frame_draws(self.seed, frame_index)
+        gain = 1.0 + FLICKER_SIGMA * min(max(flicker, -3.0), 3.0)
         lit = cv2.multiply(frame, grade, scale=gain * _GRADE_HEADROOM / 255.0)
-        ox, oy = (int(v) for v in rng.integers(0, _NOISE_MARGIN + 1, 2))
         win = np.s_[oy : oy + self.height, ox : ox + self.width]
         noisy = cv2.subtract(cv2.add(lit, noise_pos[win]), noise_neg[win])
         out: U8 = np.asarray(noisy, np.uint8)
