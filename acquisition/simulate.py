@@ -33,7 +33,6 @@ from acquisition.sim.messages import (
     frame_info_message,
     psm_messages,
 )
-from acquisition.sim.png import encode_png
 from schemas import topics
 from schemas.conditions import ClipName, Configuration, Material, Tool
 from schemas.session import DeviceInfo, SessionInfo
@@ -85,14 +84,6 @@ class WriteStats:
     total_s: float
 
 
-def encode_frame(image: np.ndarray, encoding: str) -> bytes:
-    """A simulated frame's bytes: PNG through ``acquisition.sim.png`` (lossless, ~3× faster
-    than the recorder's OpenCV PNG), JPEG as the recorder encodes it."""
-    if encoding == "png":
-        return encode_png(image)
-    return encode_image(image, encoding)
-
-
 class _FrameMaker:
     """The clip's camera frames, rendered and encoded in order on ``workers`` threads, up to
     ``ahead`` frames before the writer asks for them: OpenCV's drawing and the PNG encoder
@@ -133,7 +124,7 @@ class _FrameMaker:
             if i == 0:
                 self._first.set()
         r1 = self.now()
-        data = encode_frame(image, self.encoding)
+        data = encode_image(image, self.encoding)
         return data, r1 - r0, self.now() - r1
 
     def _fill(self) -> None:

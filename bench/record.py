@@ -27,7 +27,9 @@ import argparse
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import psutil
 
@@ -124,7 +126,8 @@ def frame_floor_s(clip: SimulatedClip, encoding: str, n: int = 30) -> tuple[floa
 
 
 def png_strategies(clip: SimulatedClip, n: int = 20) -> None:
-    """CPU per frame and bytes of the PNG strategies on the clip's frames (lossless both)."""
+    """CPU per frame and bytes of the PNG encoders on the clip's frames (all lossless): the
+    project's (ISA-L's deflate) beside OpenCV's with zlib's Huffman-only and RLE strategies."""
     import cv2
     import numpy as np
 
@@ -133,19 +136,28 @@ def png_strategies(clip: SimulatedClip, n: int = 20) -> None:
     images = [clip.render(i) for i in range(n)]
     rle = list(png_params(1))
     rle[rle.index(cv2.IMWRITE_PNG_STRATEGY) + 1] = cv2.IMWRITE_PNG_STRATEGY_RLE
+
+    def opencv(params: list[int]) -> Callable[[Any], bytes]:
+        return lambda im: bytes(cv2.imencode(".png", im, params)[1])
+
+    encoders: dict[str, Callable[[Any], bytes]] = {
+        "isa-l level 1 (used)": lambda im: encode_image(im, "png", 1),
+        "opencv huffman-only": opencv(png_params(1)),
+        "opencv rle": opencv(rle),
+    }
     figures: dict[str, tuple[float, float]] = {}
-    for name, params in (("huffman-only (used)", png_params(1)), ("rle", rle)):
+    for name, encode in encoders.items():
         t0 = time.thread_time()
-        sizes = [len(cv2.imencode(".png", im, params)[1]) for im in images]
+        sizes = [len(encode(im)) for im in images]
         dt = (time.thread_time() - t0) / n
-        back = cv2.imdecode(cv2.imencode(".png", images[0], params)[1], cv2.IMREAD_COLOR)
+        back = cv2.imdecode(np.frombuffer(encode(images[0]), np.uint8), cv2.IMREAD_COLOR)
         assert np.array_equal(back, images[0]), name
         figures[name] = (dt, sum(sizes) / n)
-    base_t, base_b = figures["huffman-only (used)"]
-    print(f"   PNG strategy on {n} simulated 960x540 frames (level 1, Up filter, lossless):")
+    base_t, base_b = figures["isa-l level 1 (used)"]
+    print(f"   PNG encoders on {n} simulated 960x540 frames (Up filter, lossless):")
     for name, (dt, size) in figures.items():
         print(
-            f"     {name:20s} {1e3 * dt:6.2f} ms/frame ({dt / base_t:.2f} x), "
+            f"     {name:22s} {1e3 * dt:6.2f} ms/frame ({dt / base_t:.2f} x), "
             f"{size / 1e3:7.1f} KB ({size / base_b:.3f} x)"
         )
 

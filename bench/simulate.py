@@ -17,9 +17,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from acquisition.encoding import encode_image
 from acquisition.sim import simulate_clip
 from acquisition.sim.clip import SimulatedClip
-from acquisition.simulate import WriteStats, encode_frame, write_simulated_session
+from acquisition.simulate import WriteStats, write_simulated_session
 from schemas.conditions import ClipName
 
 CLIP = ClipName.parse("C_M1_T1_01")
@@ -32,7 +33,7 @@ def _floor(clip: SimulatedClip) -> tuple[float, float]:
         t0 = time.perf_counter()
         image = clip.render(i)
         t1 = time.perf_counter()
-        encode_frame(image, "png")
+        encode_image(image, "png")
         render_s += t1 - t0
         encode_s += time.perf_counter() - t1
     return render_s, encode_s

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from acquisition import simulate as sim_write
+from acquisition.encoding import encode_image
 from acquisition.sim import messages, simulate_clip
 from acquisition.sim.clip import SimulatedClip
 from acquisition.sim.sensor import moving_average
@@ -80,7 +81,7 @@ def test_frames_made_on_the_second_thread_equal_the_plain_render(
         made = [data for data, _, _ in frames]
     assert len(made) == len(clip.camera.host_receive_ns)
     for i in range(len(made)):
-        assert made[i] == sim_write.encode_frame(clip.render(i), "png"), i
+        assert made[i] == encode_image(clip.render(i), "png"), i
 
 
 @pytest.mark.parametrize(("n", "size"), [(5000, 1001), (1000, 1000), (999, 999), (6, 4), (3, 1)])

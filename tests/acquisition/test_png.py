@@ -1,4 +1,4 @@
-"""The simulated frames' PNG encoder: files every PNG reader decodes to the frame's pixels."""
+"""The project's PNG encoder: files every PNG reader decodes to the frame's pixels."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from acquisition.sim.png import encode_png
+from acquisition.png import encode_png
 
 
 @pytest.mark.parametrize(("height", "width"), [(1, 1), (2, 3), (36, 64), (180, 320)])

@@ -1,13 +1,12 @@
-"""Lossless PNG of the simulated camera's frames, about three times faster than OpenCV's.
+"""The project's lossless PNG: camera frames of the recorder and of the simulated rig.
 
-The project's PNG (``acquisition.encoding``: libpng, the ``Up`` filter, zlib's Huffman-only
-deflate) spends nearly all its time in zlib's deflate. This writes the same kind of file, an
-8-bit RGB PNG whose rows carry the ``Up`` filter, with the deflate stream made by ISA-L (the
-``isal`` package) at its level 1: on the simulated rig's noisy frames about 3× faster than
-zlib's Huffman-only coding (320 × 180: 0.7 against 2.1 ms; 960 × 540: 9 against 18-28 ms on
-this 2-core machine) for about 7 % more bytes. Every PNG reader decodes it to the same pixels;
-ISA-L (its deflate and its CRC-32) and the filter arithmetic release the GIL, so frames encode
-beside the writer's thread.
+An 8-bit RGB PNG whose rows all carry the ``Up`` filter, with its deflate stream made by ISA-L
+(the ``isal`` package) instead of zlib: nearly all of a PNG's time is the deflate, and on the
+rig's noisy frames ISA-L's level 1 is about 3× faster than zlib's Huffman-only coding (which
+OpenCV's encoder used here before) for about 10 % more bytes (960 × 540 simulated frames: 7.9
+against 25.9 ms of CPU, 829 against 754 KB; 320 × 180: 0.7 against 2.1 ms). Every PNG reader
+decodes it to the same pixels. ISA-L (its deflate and its CRC-32) and the filter arithmetic
+release the GIL, so frames encode beside the reader and writer threads.
 """
 
 from __future__ import annotations
@@ -23,6 +22,8 @@ from isal import isal_zlib
 #: ISA-L's compression level: 1 codes noisy frames about as small as zlib's Huffman-only
 #: coding, for a little more time than level 0 (which writes about 1.5× the bytes).
 ISAL_LEVEL = 1
+#: ISA-L's highest level (it has 0 to 3).
+ISAL_MAX_LEVEL = 3
 #: The PNG signature, then the layout of one chunk: length, type, data, CRC of type + data.
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: PNG filter type of every row (2 = ``Up``: each byte minus the byte above it).
@@ -37,8 +38,9 @@ def _chunk(kind: bytes, data: bytes) -> tuple[bytes, bytes, bytes, bytes]:
     return struct.pack(">I", len(data)), kind, data, struct.pack(">I", crc)
 
 
-def encode_png(image: np.ndarray[Any, Any]) -> bytes:
-    """PNG bytes of a (height, width, 3) uint8 BGR image (stored as 8-bit RGB)."""
+def encode_png(image: np.ndarray[Any, Any], level: int = ISAL_LEVEL) -> bytes:
+    """PNG bytes of a (height, width, 3) uint8 BGR image (stored as 8-bit RGB); ``level``:
+    ISA-L's, 0 to 3."""
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"encode_png: expected a (height, width, 3) uint8 image, got "
                          f"{image.shape} {image.dtype}")  # fmt: skip
@@ -49,5 +51,5 @@ def encode_png(image: np.ndarray[Any, Any]) -> bytes:
     rows[0, 1:] = rgb[0]
     np.subtract(rgb[1:], rgb[:-1], out=rows[1:, 1:])
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)  # 8-bit RGB, no interlace
-    idat = isal_zlib.compress(rows, ISAL_LEVEL)
+    idat = isal_zlib.compress(rows, level)
     return b"".join((_SIGNATURE, *_chunk(b"IHDR", ihdr), *_chunk(b"IDAT", idat), _IEND))
