@@ -1,8 +1,12 @@
 """Reading a file's chunks for their messages, and putting those messages in log-time order.
 
-``ChunkLoader`` decompresses the chunk a ``ChunkRef`` points at and returns its messages sorted
-by log time; a damaged chunk is reported (the byte range, messages and log-time span it held,
-with what was kept so far) and skipped, and loading goes on with the next.
+``ChunkLoader`` decompresses the chunk a ``ChunkRef`` points at (an uncompressed one is read in
+place) and returns its messages sorted by log time; a damaged chunk is reported (the byte range,
+messages and log-time span it held, with what was kept so far) and skipped, and loading goes on
+with the next. A ``ChunkMemo`` shared by the loaders of one reader keeps what a first read learnt
+of each whole chunk, so that later reads of the same file check no CRC twice, skip chunks without
+a wanted channel, and take the messages a first read left without their bytes (camera frames,
+after a read of the timing) straight from where they lie, without walking the chunk again.
 ``in_log_time_order`` merges the chunks with ``heapq.merge``: each chunk enters the merge as a
 marker at its start time and is decompressed only when the merge reaches that time, so at most
 the chunks that overlap in time are held at once, and a message is released once no later chunk
@@ -13,17 +17,19 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from sessions.index import ChunkRef
 from sessions.records import (
     Buffer,
     ChunkMessage,
+    LeftOut,
     RecordDamageError,
     chunk_messages,
+    load_chunk,
     log_time_of,
     message_at,
-    read_chunk,
     record_at,
 )
 from sessions.salvage import SalvageReport, Skipped
@@ -33,11 +39,33 @@ OnDamage = Callable[[RecordDamageError, SalvageReport], None]
 is this chunk)."""
 
 
+@dataclass(frozen=True)
+class _Known:
+    """A chunk that loaded whole once: the channels its messages are on and, where it is
+    uncompressed (its records in the file itself), the messages that read left without their
+    bytes, in log-time order, on channels ``left_out_channels`` (every message of those)."""
+
+    channels: frozenset[int]
+    left_out: tuple[LeftOut, ...] = ()
+    left_out_channels: frozenset[int] = frozenset()
+
+
+@dataclass
+class ChunkMemo:
+    """What the reads of one file learnt of its chunks, by chunk offset: each chunk that
+    decompressed to its size and passed its CRC (a damaged chunk is not kept: every read checks
+    it, and reports it, again). The file must not change while the memo is in use (the reader
+    holds it open read-only; curation checks its hash)."""
+
+    known: dict[int, _Known] = field(default_factory=dict)
+
+
 class ChunkLoader:
     """Loads chunks of one file (``buf``, ``size`` bytes) in the order they are asked for.
 
     ``wanted``: channels to keep (None: all); ``payload``: channels whose bytes are kept (None:
-    all; others get ``b""``).
+    all; others get ``b""``); ``memo``: what earlier loads of the file learnt (see ``ChunkMemo``),
+    added to by this one.
     """
 
     def __init__(
@@ -47,12 +75,14 @@ class ChunkLoader:
         on_damage: OnDamage,
         wanted: set[int] | None = None,
         payload: set[int] | None = None,
+        memo: ChunkMemo | None = None,
     ) -> None:
         self._buf = buf
         self._size = size
         self._on_damage = on_damage
         self._wanted = wanted
         self._payload = payload
+        self._memo = memo
         self.skipped: list[Skipped] = []
         self.kept_chunks = 0
         self.kept_messages = 0
@@ -78,13 +108,70 @@ class ChunkLoader:
         return msgs
 
     def _messages(self, ref: ChunkRef) -> list[ChunkMessage]:
+        wanted = self._wanted
         if ref.loose:
             _op, body, end = record_at(self._buf, ref.offset, self._size)
             msg = message_at(self._buf, body, end, ref.offset)
-            wanted = self._wanted
             return [msg] if wanted is None or msg.channel_id in wanted else []
-        _chunk, data, _end = read_chunk(self._buf, ref.offset, self._size)
-        return chunk_messages(data, ref.offset, self._wanted, self._payload)
+        known = None if self._memo is None else self._memo.known.get(ref.offset)
+        if known is None:
+            return self._first_load(ref)
+        if wanted is not None:
+            present = known.channels & wanted
+            if not present:
+                return []
+            if present <= known.left_out_channels:
+                return self._from_left_out(known, wanted)
+        _chunk, rec, _end = load_chunk(self._buf, ref.offset, self._size, verify=False)
+        return chunk_messages(
+            rec.buf, ref.offset, wanted, self._payload, start=rec.start, stop=rec.stop
+        )
+
+    def _first_load(self, ref: ChunkRef) -> list[ChunkMessage]:
+        _chunk, rec, _end = load_chunk(self._buf, ref.offset, self._size)
+        if self._memo is None:
+            return chunk_messages(
+                rec.buf, ref.offset, self._wanted, self._payload, start=rec.start, stop=rec.stop
+            )
+        channels: set[int] = set()
+        in_place = rec.buf is self._buf
+        left_out: list[LeftOut] | None = [] if in_place and self._payload is not None else None
+        msgs = chunk_messages(
+            rec.buf,
+            ref.offset,
+            self._wanted,
+            self._payload,
+            start=rec.start,
+            stop=rec.stop,
+            channels=channels,
+            left_out=left_out,
+        )
+        known = _Known(frozenset(channels))
+        if left_out is not None and self._payload is not None:
+            kept = channels if self._wanted is None else channels & self._wanted
+            left_out.sort(key=log_time_of)  # stable, as the messages were sorted
+            known = _Known(known.channels, tuple(left_out), frozenset(kept - self._payload))
+        self._memo.known[ref.offset] = known
+        return msgs
+
+    def _from_left_out(self, known: _Known, wanted: set[int]) -> list[ChunkMessage]:
+        buf = self._buf
+        payload = self._payload
+        new = tuple.__new__
+        return [
+            new(
+                ChunkMessage,
+                (
+                    m.log_time_ns,
+                    m.channel_id,
+                    m.sequence,
+                    m.publish_time_ns,
+                    buf[m.start : m.stop] if payload is None or m.channel_id in payload else b"",
+                ),
+            )
+            for m in known.left_out
+            if m.channel_id in wanted
+        ]
 
     def report(self) -> SalvageReport:
         """What was kept and skipped so far."""

@@ -12,7 +12,10 @@
 
 A chunk that turns out damaged only when messages are read (its bytes changed, the summary is
 intact) is handled the same way at that moment: skipped, with a warning and ``salvage`` set, or
-an error when ``strict``; the chunks after it are read. Metadata records and attachments are
+an error when ``strict``; the chunks after it are read. A whole chunk's CRC is checked on its
+first read; later reads of the same reader trust it, skip the chunks without a wanted topic, and
+take the camera frames a read of the timing left out from where they lie (``ChunkMemo``), so
+curation's two reads (timing, then frames) cost one. Metadata records and attachments are
 checked against their checksums (``sessions.checksums``; a file written before they had one is
 not checked): one that is damaged or fails is listed in ``problems``, with a warning, or an
 error when ``strict``.
@@ -38,7 +41,7 @@ from schemas.session import SessionInfo, SimulationTruth
 from sessions.arrays import SessionArrays
 from sessions.assemble import Assembler
 from sessions.checksums import METADATA_CRC_KEY
-from sessions.chunks import ChunkLoader, in_log_time_order, start_order
+from sessions.chunks import ChunkLoader, ChunkMemo, in_log_time_order, start_order
 from sessions.decode import decode_message, first_errors
 from sessions.errors import (
     MissingTopicError,
@@ -87,6 +90,8 @@ class SessionReader:
         self.strict = strict
         self._file: IO[bytes] | None = None
         self._mm: mmap.mmap | None = None
+        self._memo = ChunkMemo()
+        """What reading learnt of the chunks: each one's CRC is checked on its first read only."""
         self._closed = False
         try:
             self._file = open(self.path, "rb")  # noqa: SIM115 (closed in close())
@@ -317,7 +322,7 @@ class SessionReader:
 
         Skips a damaged chunk (a warning and ``salvage``, or an error if strict).
         """
-        loader = ChunkLoader(self._buf, self._size, self._chunk_failed, wanted, payload)
+        loader = ChunkLoader(self._buf, self._size, self._chunk_failed, wanted, payload, self._memo)
         yield from in_log_time_order(start_order(self._index.refs), loader.load)
         self._settle(loader)
 
@@ -363,7 +368,7 @@ class SessionReader:
         payload = None if images else (wanted - image_cids)
         by_topic: dict[str, list[ChunkMessage]] = {topic_of[c]: [] for c in wanted}
         by_cid = {c: by_topic[topic_of[c]] for c in wanted}
-        loader = ChunkLoader(self._buf, self._size, self._chunk_failed, wanted, payload)
+        loader = ChunkLoader(self._buf, self._size, self._chunk_failed, wanted, payload, self._memo)
         for ref in start_order(self._index.refs):  # every message is kept: no merge needed
             for m in loader.load(ref):
                 by_cid[m.channel_id].append(m)

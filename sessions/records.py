@@ -144,9 +144,22 @@ def chunk_header(buf: Buffer, offset: int, body: int, end: int) -> tuple[Chunk, 
     return chunk, pos, pos + data_len
 
 
-def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]:
-    """The Chunk record at ``offset`` (its ``data`` left empty), its decompressed records, and
-    the record's end offset. The compressed bytes are decompressed from ``buf`` in place.
+class ChunkRecords(NamedTuple):
+    """Where a chunk's records lie: ``buf[start:stop]``. For a compressed chunk ``buf`` is its
+    decompressed bytes (``start`` 0); for an uncompressed one it is the file's own buffer, read
+    in place, not copied (most of a session's bytes are uncompressed image chunks)."""
+
+    buf: Buffer
+    start: int
+    stop: int
+
+
+def load_chunk(
+    buf: Buffer, offset: int, limit: int, *, verify: bool = True
+) -> tuple[Chunk, ChunkRecords, int]:
+    """The Chunk record at ``offset`` (its ``data`` left empty), where its records lie, and the
+    record's end offset. ``verify=False`` skips the CRC, for a chunk whose CRC a reader already
+    checked (the size is still checked).
 
     Raises ``RecordDamageError`` when the record is cut off, does not decompress to its stated size,
     or fails its CRC.
@@ -155,29 +168,55 @@ def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]
     if opcode != Opcode.CHUNK:
         raise RecordDamageError(offset, f"expected a chunk record, found opcode {opcode:#x}")
     chunk, start, stop = chunk_header(buf, offset, body, end)
-    try:
-        with memoryview(buf) as view, view[start:stop] as compressed:
-            if chunk.compression == "":
-                data = bytes(compressed)
-            else:
+    if chunk.compression == "":
+        records = ChunkRecords(buf, start, stop)
+    else:
+        try:
+            with memoryview(buf) as view, view[start:stop] as compressed:
                 data = _decompress(offset, chunk.compression, compressed, chunk.uncompressed_size)
-    except RecordDamageError:
-        raise
-    except Exception as exc:  # zstandard.ZstdError, lz4's errors, ...
-        raise RecordDamageError(offset, f"chunk does not decompress: {exc}") from exc
-    if len(data) != chunk.uncompressed_size:
+        except RecordDamageError:
+            raise
+        except Exception as exc:  # zstandard.ZstdError, lz4's errors, ...
+            raise RecordDamageError(offset, f"chunk does not decompress: {exc}") from exc
+        records = ChunkRecords(data, 0, len(data))
+    size = records.stop - records.start
+    if size != chunk.uncompressed_size:
         raise RecordDamageError(
-            offset, f"chunk decompressed to {len(data)} bytes, expected {chunk.uncompressed_size}"
+            offset, f"chunk decompressed to {size} bytes, expected {chunk.uncompressed_size}"
         )
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+    if verify and chunk.uncompressed_crc != 0 and _crc32(records) != chunk.uncompressed_crc:
         raise RecordDamageError(offset, "chunk CRC mismatch")
+    return chunk, records, end
+
+
+def _crc32(records: ChunkRecords) -> int:
+    if records.start == 0 and records.stop == len(records.buf):
+        return zlib.crc32(records.buf)
+    with memoryview(records.buf) as view, view[records.start : records.stop] as part:
+        return zlib.crc32(part)
+
+
+def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]:
+    """The Chunk record at ``offset`` (its ``data`` left empty), its decompressed records as
+    bytes, and the record's end offset (``load_chunk``, copied out of ``buf`` when in place).
+
+    Raises ``RecordDamageError`` when the record is cut off, does not decompress to its stated size,
+    or fails its CRC.
+    """
+    chunk, records, end = load_chunk(buf, offset, limit)
+    data = records.buf
+    if records.start != 0 or records.stop != len(data) or not isinstance(data, bytes):
+        data = bytes(data[records.start : records.stop])
     return chunk, data, end
 
 
-def chunk_records(data: bytes, offset: int) -> Iterator[tuple[int, int, int]]:
-    """(opcode, body start, body end) of each record inside the decompressed chunk at ``offset``."""
-    pos = 0
-    n = len(data)
+def chunk_records(
+    data: Buffer, offset: int, start: int = 0, stop: int | None = None
+) -> Iterator[tuple[int, int, int]]:
+    """(opcode, body start, body end) of each record inside the decompressed chunk at ``offset``
+    whose records are ``data[start:stop]`` (positions are in ``data``)."""
+    pos = start
+    n = len(data) if stop is None else stop
     unpack = RECORD_HEADER.unpack_from
     while pos < n:
         if pos + RECORD_HEADER.size > n:
@@ -200,36 +239,59 @@ def message_at(buf: Buffer, body: int, end: int, offset: int, payload: bool = Tr
     return ChunkMessage(log_ns, cid, seq, pub_ns, data)
 
 
+class LeftOut(NamedTuple):
+    """A message whose bytes a read left out, and where they lie (``buf[start:stop]`` of the
+    chunk's ``ChunkRecords``), so that a later read can take them without walking the chunk."""
+
+    log_time_ns: int
+    channel_id: int
+    sequence: int
+    publish_time_ns: int
+    start: int
+    stop: int
+
+
 def chunk_messages(
-    data: bytes,
+    data: Buffer,
     offset: int,
     wanted: set[int] | None = None,
     payload: set[int] | None = None,
     *,
     ordered: bool = True,
+    start: int = 0,
+    stop: int | None = None,
+    channels: set[int] | None = None,
+    left_out: list[LeftOut] | None = None,
 ) -> list[ChunkMessage]:
-    """The messages of a decompressed chunk, sorted (stably) by log time unless not ``ordered``
-    (then in the order they were written).
+    """The messages of a decompressed chunk (its records ``data[start:stop]``), sorted (stably)
+    by log time unless not ``ordered`` (then in the order they were written).
 
     ``wanted``: channels to keep (None: all). ``payload``: channels whose bytes are sliced
     (None: all); the others get ``b""``, for reading timing without copying images.
+    ``channels`` collects the channel of every message of the chunk (wanted or not);
+    ``left_out`` collects where the kept messages without their bytes lie (in write order).
     """
     out: list[ChunkMessage] = []
     size = MESSAGE_PREFIX.size
     unpack = MESSAGE_PREFIX.unpack_from
     new = tuple.__new__  # the NamedTuple's own __new__ is a Python call per message
-    for opcode, body, end in chunk_records(data, offset):
+    for opcode, body, end in chunk_records(data, offset, start, stop):
         if opcode != Opcode.MESSAGE:
             continue
         if end - body < size:
             raise RecordDamageError(offset, "message record too short inside a chunk")
         cid, seq, log_ns, pub_ns = unpack(data, body)
+        if channels is not None:
+            channels.add(cid)
         if wanted is not None and cid not in wanted:
             continue
-        keep = payload is None or cid in payload
-        out.append(
-            new(ChunkMessage, (log_ns, cid, seq, pub_ns, data[body + size : end] if keep else b""))
-        )
+        if payload is None or cid in payload:
+            item = data[body + size : end]
+        else:
+            item = b""
+            if left_out is not None:
+                left_out.append(new(LeftOut, (log_ns, cid, seq, pub_ns, body + size, end)))
+        out.append(new(ChunkMessage, (log_ns, cid, seq, pub_ns, item)))
     if ordered:
         out.sort(key=log_time_of)
     return out

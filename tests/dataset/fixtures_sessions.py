@@ -64,8 +64,13 @@ def write_session(
     simulation: bool = True,
     chunk_span_s: float = 0.25,
     extra: dict[str, str] | None = None,
+    compression: str = "zstd",
 ) -> Path:
-    """Write ``directory/{clip}.mcap`` with every contract-1 topic; return its path."""
+    """Write ``directory/{clip}.mcap`` with every contract-1 topic; return its path.
+
+    ``compression`` is the writer's for chunks that are not mostly images (``none``: every
+    chunk is stored uncompressed, as image chunks of full-size frames are).
+    """
     path = directory / f"{clip}.mcap"
     info = session_info(clip)
     streams: list[tuple[int, str, int]] = []  # (log_ns, topic, index)
@@ -93,7 +98,7 @@ def write_session(
     add(tp.CAMERA_IMAGE, camera_hz, 5_000_000)
     add(tp.DIAGNOSTICS, 1.0, 0)
     streams.sort()
-    with SessionWriter(path, info, chunk_span_s=chunk_span_s) as writer:
+    with SessionWriter(path, info, chunk_span_s=chunk_span_s, compression=compression) as writer:
         if simulation:
             writer.add_simulation_truth(
                 SimulationTruth(
