@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 
+from dataset import columns as cols
 from dataset.align import align_clip
 from dataset.card import write_dataset_card
 from dataset.errors import CurationError, DatasetError, OutputExistsError
@@ -101,11 +102,6 @@ def image_plan(
     return ImagePlan(crop=crop, size=size)
 
 
-def _fixed_list(values: npt.NDArray[np.float32], width: int) -> pa.Array:
-    flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
-    return pa.FixedSizeListArray.from_arrays(flat, width)
-
-
 def curate_clip(
     session: Path,
     params: CurationParameters,
@@ -171,26 +167,26 @@ def _curate_clip(
     frame_index = cam.frame_index[idx]
     image_col = pa.StructArray.from_arrays(
         [
-            pa.array(images, type=pa.binary()),
-            pa.array([f"{name}_{int(i):06d}.png" for i in frame_index], type=pa.string()),
+            cols.binary(images),
+            cols.strings([f"{name}_{int(i):06d}.png" for i in frame_index]),
         ],
         fields=list(shard_schema().field("image").type),
     )
     clip = info.clip
     columns = {
-        "clip": pa.array([name] * rows, type=pa.string()),
-        "condition": pa.array([str(clip.condition)] * rows, type=pa.string()),
-        "configuration": pa.array([str(clip.configuration)] * rows, type=pa.string()),
-        "material": pa.array([str(clip.material)] * rows, type=pa.string()),
-        "tool": pa.array([str(clip.tool)] * rows, type=pa.string()),
-        "frame_index": pa.array(frame_index.astype(np.int32), type=pa.int32()),
-        "timestamp": pa.array(aligned.frame_host_s[idx], type=pa.float64()),
+        "clip": cols.repeated(name, rows),
+        "condition": cols.repeated(str(clip.condition), rows),
+        "configuration": cols.repeated(str(clip.configuration), rows),
+        "material": cols.repeated(str(clip.material), rows),
+        "tool": cols.repeated(str(clip.tool), rows),
+        "frame_index": cols.numeric(frame_index, np.int32),
+        "timestamp": cols.numeric(aligned.frame_host_s[idx], np.float64),
         "image": image_col,
-        "state": _fixed_list(state, N_STATE),
-        "force": _fixed_list(force, len(FORCE_LABELS)),
-        "torque": _fixed_list(torque, len(TORQUE_NAMES)),
-        "jacobian": _fixed_list(aligned.jacobian[idx], 36),
-        "flags": pa.array(aligned.flags[idx], type=pa.int32()),
+        "state": cols.fixed_list(state, N_STATE),
+        "force": cols.fixed_list(force, len(FORCE_LABELS)),
+        "torque": cols.fixed_list(torque, len(TORQUE_NAMES)),
+        "jacobian": cols.fixed_list(aligned.jacobian[idx], 36),
+        "flags": cols.numeric(aligned.flags[idx], np.int32),
     }
     table = pa.Table.from_arrays(list(columns.values()), schema=shard_schema())
     summary = ClipSummary(

@@ -205,8 +205,11 @@ def store_cached(job: ClipJob, table: pa.Table, summary: ClipSummary) -> None:
 
 
 def read_cached_rows(job: ClipJob) -> pa.Table:
-    """A cached clip's rows, without the cache's metadata (as the shards take them)."""
-    return pq.read_table(job.cache_path).replace_schema_metadata(None)
+    """A cached clip's rows, without the cache's metadata (as the shards take them).
+
+    Read through ``ParquetFile``, not ``pq.read_table``, whose dataset layer imports pandas.
+    """
+    return pq.ParquetFile(job.cache_path).read().replace_schema_metadata(None)
 
 
 def resolve_sessions_root(manifest: SplitManifest, manifest_path: Path) -> Path:

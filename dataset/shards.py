@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
@@ -128,8 +129,13 @@ def write_table_atomic(table: pa.Table, path: Path, *, digest: bool = True) -> t
 def row_bytes(table: pa.Table) -> list[int]:
     """An estimate of each row's share of a shard's size, bytes."""
     images = table.column("image").combine_chunks()
-    lengths = pc.binary_length(images.field("bytes")).fill_null(0)
-    return [int(v) + ROW_OVERHEAD_BYTES for v in lengths.to_pylist()]
+    data = images.field("bytes")
+    if data.null_count:  # never in curated rows; pyarrow's null handling imports pandas
+        lengths = pc.binary_length(data).fill_null(0).to_pylist()
+    else:  # the steps of its int32 offsets buffer
+        offsets = np.frombuffer(data.buffers()[1], dtype=np.int32)
+        lengths = np.diff(offsets[data.offset : data.offset + len(data) + 1]).tolist()
+    return [int(v) + ROW_OVERHEAD_BYTES for v in lengths]
 
 
 @dataclass
