@@ -146,7 +146,7 @@ def _curate_clip(
         info = reader.info
         if check_info is not None:
             check_info(info)
-        arrays = reader.read_arrays(images=False)
+        arrays = reader.read_arrays(images=False, contact=False)
         aligned = align_clip(arrays, info, params, camera_latency_s)
         cam = arrays.camera
         n = cam.log_time_ns.size

@@ -356,15 +356,20 @@ class SessionReader:
         for m in self._messages(self._channel_ids([topic])):
             yield m.log_time_ns, decode_message(self.path, topic, model, m)
 
-    def read_arrays(self, *, images: bool = True) -> SessionArrays:
+    def read_arrays(self, *, images: bool = True, contact: bool = True) -> SessionArrays:
         """Every stream curation needs, in one pass, as numpy arrays (see ``SessionArrays``).
+
+        ``images=False`` reads the frames' timing without their bytes; ``contact=False`` leaves
+        out a simulated session's true contact wrench (``contact`` is None), a 1 kHz stream
+        that only tests of the simulation read, not curation.
 
         Raises ``MissingTopicError`` if a required topic is absent.
         """
         self.require()
         topic_of = self._topic_of
         image_cids = {c for c, t in topic_of.items() if t == tp.CAMERA_IMAGE}
-        wanted = {c for c, t in topic_of.items() if t != tp.DIAGNOSTICS}
+        skip = {tp.DIAGNOSTICS} if contact else {tp.DIAGNOSTICS, tp.SIM_CONTACT}
+        wanted = {c for c, t in topic_of.items() if t not in skip}
         payload = None if images else (wanted - image_cids)
         by_topic: dict[str, list[ChunkMessage]] = {topic_of[c]: [] for c in wanted}
         by_cid = {c: by_topic[topic_of[c]] for c in wanted}

@@ -99,3 +99,12 @@ def test_a_damaged_chunk_is_checked_and_reported_on_every_read(
             frames = list(r.iter_raw([tp.CAMERA_IMAGE]))
     np.testing.assert_array_equal(lean.camera.log_time_ns, [m.log_time_ns for m in frames])
     assert len(frames) < 30
+
+
+def test_arrays_without_the_contact_truth(session: Path) -> None:
+    with SessionReader(session) as r:
+        full = r.read_arrays(images=False)
+        lean = r.read_arrays(images=False, contact=False)
+    assert full.contact is not None and full.contact.log_time_ns.size == 1000
+    assert lean.contact is None
+    np.testing.assert_array_equal(lean.force.force_n, full.force.force_n)
