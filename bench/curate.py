@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from dataset.curate import curate_dataset, image_plan
-from dataset.executor import pool_start_method
 from dataset.images import ImagePlan, process_frame
 from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters
@@ -119,8 +118,6 @@ def curate_fps(
     manifest_path.write_text(manifest.model_dump_json())
     out = tmp / f"dataset-{executor}-{workers}"
     if executor == "process":
-        if workers > 1:
-            print(f"  (process pool workers start by {pool_start_method()})")
         t0 = time.perf_counter()
         info = curate_dataset(manifest_path, out, params, workers=workers)
         wall = time.perf_counter() - t0

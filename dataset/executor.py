@@ -9,10 +9,9 @@ A ``JobBackend`` submits tasks and returns the frame reports its workers made si
 call (``drain``). Inline runs (one worker, no executor) call the tasks in turn on the calling
 thread with the run's own progress callable. Two backends ship:
 
-- ``ProcessPoolBackend``: a local pool whose workers are forks of the run's process while it
-  runs no other thread, else forks of a fork server (``pool_start_method``); each worker reports
+- ``ProcessPoolBackend``: a local pool whose workers a fork server starts; each worker reports
   on a multiprocessing queue its initializer hands it, and ends when the run's process ends
-  (killed, say), so no worker goes on writing and a fork server and resource tracker exit.
+  (killed, say), so no worker goes on writing and the fork server and resource tracker exit.
 - ``ExecutorBackend``: any ``concurrent.futures.Executor``; its tasks report no frame progress
   (a job is reported when it finishes).
 
@@ -109,11 +108,10 @@ ORPHAN_POLL_S = 0.5
 def die_with(pid: int) -> None:
     """End this process as soon as process ``pid`` ends.
 
-    A pool worker of a fork server is a child of the fork server, not of the run's process, and
-    holds the pipes that keep the fork server and the resource tracker alive; a parent-death
-    signal (``PR_SET_PDEATHSIG``) would watch the fork server, which never dies first. So the
-    worker watches the run's process itself (its parent, for a forked worker): a Linux pidfd,
-    readable once it exits, else a poll.
+    A pool worker is a child of the fork server, not of the run's process, and holds the
+    pipes that keep the fork server and the resource tracker alive; a parent-death signal
+    (``PR_SET_PDEATHSIG``) would watch the fork server, which never dies first. So the worker
+    watches the run's process itself: a Linux pidfd, readable once it exits, else a poll.
     """
     try:
         fd = os.pidfd_open(pid)
@@ -141,35 +139,17 @@ def _poll_pid(pid: int) -> None:
         time.sleep(ORPHAN_POLL_S)
 
 
-def pool_start_method() -> str:
-    """How the local pool starts its workers: ``fork`` while this process runs its main thread
-    alone, else ``forkserver``.
-
-    A fork server is a fresh interpreter that imports curation (scipy.signal, OpenCV, pyarrow:
-    about 1.5 s of CPU, 3 s on a loaded machine) before it forks the first worker, a third of
-    the work of a 10 s clip on two cores; a fork of the run's process takes milliseconds and
-    starts warm. Forking is unsafe where another thread may hold a lock at that moment (the
-    child inherits it held, with no thread to release it), so a process running threads of
-    Python (a live progress display, a Ray client) gets the fork server. The native pools of
-    OpenBLAS, OpenCV and Arrow start afresh in a forked child.
-    """
-    return "fork" if threading.active_count() == 1 else "forkserver"
-
-
 def _pool_task(task: Callable[[J, ClipProgress | None], R], job: J) -> R:
     return task(job, _WORKER_PROGRESS)
 
 
 class ProcessPoolBackend:
-    """A local process pool: ``workers`` processes forked from this one (``pool_start_method``)
-    or by a fork server that was started clean (no threads of ours) with ``preload`` imported,
-    so each worker starts warm."""
+    """A local process pool: ``workers`` processes forked by a fork server that was started
+    clean (no threads of ours) with ``preload`` imported, so each worker starts warm."""
 
     def __init__(self, workers: int, preload: Sequence[str] = ()) -> None:
-        self.start_method = pool_start_method()
-        ctx = get_context(self.start_method)
-        if self.start_method == "forkserver":
-            ctx.set_forkserver_preload(list(preload))
+        ctx = get_context("forkserver")
+        ctx.set_forkserver_preload(list(preload))
         self._sink: Queue[FrameReport] = ctx.Queue()
         try:
             self._pool = ProcessPoolExecutor(

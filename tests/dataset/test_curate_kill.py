@@ -1,6 +1,5 @@
 """Killing a curation run leaves no process of it behind: the pool's workers end with the run,
-and with them the fork server and the resource tracker (whose pipes the workers held) where the
-run had a thread besides its main one (else its workers are forks of it: no fork server)."""
+and with them the fork server and the resource tracker (whose pipes the workers held)."""
 
 from __future__ import annotations
 
@@ -12,7 +11,6 @@ import time
 from pathlib import Path
 
 import psutil
-import pytest
 
 from schemas.manifest import Split
 from tests.dataset import fixtures_curation as fx
@@ -24,13 +22,9 @@ SECONDS = 4.0
 #: A run that prints one line per frame report, so the test knows the workers are busy.
 RUN = """
 import sys
-import threading
 from pathlib import Path
 from dataset.curate import curate_dataset
 from schemas.dataset import CurationParameters
-
-if sys.argv[3] == "thread":  # a thread that runs beside the pool (a progress display, say)
-    threading.Thread(target=threading.Event().wait, daemon=True).start()
 
 def on_event(e):
     if e.kind == "frames":
@@ -52,8 +46,7 @@ def _alive(procs: list[psutil.Process]) -> list[psutil.Process]:
     return out
 
 
-@pytest.mark.parametrize("threads", ["main", "thread"])
-def test_a_killed_run_leaves_no_worker_fork_server_or_tracker(tmp_path: Path, threads: str) -> None:
+def test_a_killed_run_leaves_no_worker_fork_server_or_tracker(tmp_path: Path) -> None:
     sessions = tmp_path / "sessions"
     for clips in ASSIGNMENT.values():
         for clip in clips:
@@ -64,7 +57,7 @@ def test_a_killed_run_leaves_no_worker_fork_server_or_tracker(tmp_path: Path, th
         "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
     }
     run = subprocess.Popen(
-        [sys.executable, "-c", RUN, str(manifest), str(tmp_path / "out"), threads],
+        [sys.executable, "-c", RUN, str(manifest), str(tmp_path / "out")],
         stdout=subprocess.PIPE,
         text=True,
         env=env,
@@ -76,12 +69,8 @@ def test_a_killed_run_leaves_no_worker_fork_server_or_tracker(tmp_path: Path, th
         assert first.strip() in {c for clips in ASSIGNMENT.values() for c in clips}
         descendants = psutil.Process(run.pid).children(recursive=True)
         commands = " ".join(" ".join(p.cmdline()) for p in descendants)
-        if threads == "thread":
-            assert "forkserver" in commands and "resource_tracker" in commands
-            assert len(descendants) >= 3  # the tracker, the fork server, a worker at least
-        else:
-            assert "forkserver" not in commands
-            assert [p.ppid() for p in descendants] == [run.pid] * len(descendants) != []
+        assert "forkserver" in commands and "resource_tracker" in commands
+        assert len(descendants) >= 3  # the tracker, the fork server, a worker at least
         run.send_signal(signal.SIGKILL)
         run.wait(timeout=10)
         deadline = time.monotonic() + 10.0

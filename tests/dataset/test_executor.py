@@ -3,14 +3,13 @@ progress channel (the seam a cluster executor plugs into)."""
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TypeVar
 
 import pytest
 
-from dataset.executor import ClipProgress, FrameReport, JobBackend, pool_start_method, run_jobs
+from dataset.executor import ClipProgress, FrameReport, JobBackend, run_jobs
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -97,16 +96,3 @@ def test_a_failing_task_propagates_from_the_executor() -> None:
     with ThreadPoolExecutor(1) as pool, pytest.raises(_TaskError, match="job 2"):
         run_jobs(_fail_on_two, [1, 2, 3], rec.on_frames, rec.done, executor=pool)
     assert 2 not in rec.finished
-
-
-def test_the_pool_forks_the_run_only_while_it_runs_no_other_thread() -> None:
-    stop = threading.Event()
-    beside = threading.Thread(target=stop.wait, daemon=True)
-    beside.start()
-    try:
-        assert pool_start_method() == "forkserver"
-    finally:
-        stop.set()
-        beside.join()
-    if threading.active_count() == 1:  # pytest's own plugins may run threads
-        assert pool_start_method() == "fork"
