@@ -12,7 +12,7 @@ import hashlib
 import mmap
 import os
 import struct
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
@@ -183,17 +183,10 @@ class BagSource:
             if self.kind == "ros1" and len(reader.readers) == 1:
                 fast = [ros1_raw.DECODERS.get(c.msgtype) if _standard(c) else None for c in conns]
                 for rank, t, raw in ros1_raw.indexed_messages(reader.readers[0], conns):
-                    conn, decode = conns[rank], fast[rank]
-                    if decode is None:
-                        msg = reader.deserialize(bytes(raw), conn.msgtype)
-                        yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
-                        continue
-                    try:
-                        values = decode(raw)
-                    except (struct.error, UnicodeDecodeError) as exc:
-                        raise ros1_raw.decode_error(
-                            f"{self.path}: topic {conn.topic}", conn.msgtype, exc
-                        ) from exc
+                    conn = conns[rank]
+                    values = _values(
+                        self.path, conn.topic, conn.msgtype, raw, fast[rank], reader.deserialize
+                    )
                     yield conn.topic, t, values
                 return
             cdr = (
@@ -203,39 +196,47 @@ class BagSource:
             )
             for conn, t, raw in reader.messages(connections=conns):
                 decode = cdr.get(conn.id)
-                if decode is None or not ros2_raw.little_endian(raw):
-                    msg = reader.deserialize(raw, conn.msgtype)
-                    yield conn.topic, t, FROM_MESSAGE[conn.msgtype](msg)
-                    continue
-                try:
-                    values = decode(raw)
-                except (struct.error, UnicodeDecodeError) as exc:
-                    raise ros1_raw.decode_error(
-                        f"{self.path}: topic {conn.topic}", conn.msgtype, exc
-                    ) from exc
+                if decode is not None and not ros2_raw.little_endian(raw):
+                    decode = None  # big-endian CDR: rosbags reads it
+                values = _values(
+                    self.path, conn.topic, conn.msgtype, raw, decode, reader.deserialize
+                )
                 yield conn.topic, t, values
             return
         for c, t, raw in ros1_active.scan(self.path, ros1_active.ScanResult()):
             if c.topic not in wanted:
                 continue
             msgtype = _normalise_type(c.msgtype)
-            if ros1_raw.MD5.get(msgtype) == c.md5sum:
-                try:
-                    values = ros1_raw.DECODERS[msgtype](raw)
-                except (struct.error, UnicodeDecodeError) as exc:
-                    raise ros1_raw.decode_error(
-                        f"{self.path}: topic {c.topic}", msgtype, exc
-                    ) from exc
-                yield c.topic, t, values
-            else:
-                msg = _ros1_store().deserialize_ros1(raw, msgtype)
-                yield c.topic, t, FROM_MESSAGE[msgtype](msg)
+            decode = ros1_raw.DECODERS[msgtype] if ros1_raw.MD5.get(msgtype) == c.md5sum else None
+            values = _values(
+                self.path, c.topic, msgtype, raw, decode, _ros1_store().deserialize_ros1
+            )
+            yield c.topic, t, values
 
     def first(self, topic: str) -> Any | None:
         """The first message of ``topic`` (or ``None``)."""
         for _t, _ns, msg in self.messages([topic]):
             return msg
         return None
+
+
+def _values(
+    path: Path,
+    topic: str,
+    msgtype: str,
+    raw: Any,
+    decode: Callable[[Any], Any] | None,
+    deserialize: Callable[[Any, str], Any],
+) -> Any:
+    """One message's values: by ``decode`` (a raw decoder of ``ros1_raw`` or ``ros2_raw``)
+    when given, else deserialised by ``rosbags`` and converted. A message its raw decoder
+    cannot read is a one-line error naming the bag and the topic."""
+    if decode is None:
+        return FROM_MESSAGE[msgtype](deserialize(bytes(raw), msgtype))
+    try:
+        return decode(raw)
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ros1_raw.decode_error(f"{path}: topic {topic}", msgtype, exc) from exc
 
 
 def _standard(conn: Connection) -> bool:
