@@ -60,10 +60,8 @@ class ChunkOut:
         self.size = 0
         """Bytes of the records so far: the segments' and ``tail``'s."""
         self.index: dict[int, array[int]] = {}
-        """Channel id → flat (log time ns, offset in the records) pairs, first-seen order."""
-        self.messages = 0
-        self.start_ns = 0
-        self.end_ns = 0
+        """Channel id → flat (log time ns, offset in the records) pairs, first-seen order: the
+        messages' count and log-time span are read from it when the chunk closes."""
 
     def add_record(self, record: bytes) -> None:
         """A whole non-message record (a Schema or Channel) at the chunk's current end."""
@@ -90,13 +88,6 @@ class ChunkOut:
         )
         tail += data
         self.size = size + MESSAGE_HEAD.size + len(data)
-        if self.messages == 0:
-            self.start_ns = self.end_ns = log_time_ns
-        elif log_time_ns < self.start_ns:
-            self.start_ns = log_time_ns
-        elif log_time_ns > self.end_ns:
-            self.end_ns = log_time_ns
-        self.messages += 1
 
     def add_message(
         self, channel_id: int, sequence: int, log_time_ns: int, *parts: bytes | memoryview
@@ -126,13 +117,18 @@ class ChunkOut:
             else:
                 tail += p
         self.size += MESSAGE_HEAD.size + size
-        if self.messages == 0:
-            self.start_ns = self.end_ns = log_time_ns
-        elif log_time_ns < self.start_ns:
-            self.start_ns = log_time_ns
-        elif log_time_ns > self.end_ns:
-            self.end_ns = log_time_ns
-        self.messages += 1
+
+    @property
+    def messages(self) -> int:
+        """Messages in the chunk."""
+        return sum(len(entries) for entries in self.index.values()) // 2
+
+    def span_ns(self) -> tuple[int, int]:
+        """(earliest, latest) log time of the chunk's messages, ns; (0, 0) when it has none."""
+        times = [entries[0::2] for entries in self.index.values() if entries]
+        if not times:
+            return 0, 0
+        return min(min(t) for t in times), max(max(t) for t in times)
 
     def records(self) -> list[bytes | bytearray | memoryview]:
         """The chunk's records, as segments to write one after another."""
@@ -156,13 +152,14 @@ class PlannedChunk:
     def __init__(
         self,
         chunk: ChunkOut,
+        span_ns: tuple[int, int],
         compression: str,
         stored: list[bytes | bytearray | memoryview],
         stored_size: int,
         index: bytes,
     ) -> None:
         self._raw = chunk.records()
-        self._head = (chunk.start_ns, chunk.end_ns, chunk.size)
+        self._head = (*span_ns, chunk.size)
         self._name = compression.encode()
         self._stored = stored
         self._stored_size = stored_size
@@ -196,8 +193,10 @@ def plan_chunk(
     left to write (``None``, and ``chunk`` kept, when it has no message: its records go out
     with the next one, as in the library). ``write`` must follow before anything else is
     written to the stream."""
-    if chunk.messages == 0:
+    messages = chunk.messages
+    if messages == 0:
         return None
+    start_ns, end_ns = chunk.span_ns()  # before the index may be byte-swapped below
     w: Any = writer
     stream: IO[bytes] = w._Writer__stream
     stats = w._Writer__statistics
@@ -223,8 +222,8 @@ def plan_chunk(
         stats.channel_message_counts[cid] += len(entries) // 2
     w._Writer__chunk_indices.append(
         ChunkIndex(
-            message_start_time=chunk.start_ns,
-            message_end_time=chunk.end_ns,
+            message_start_time=start_ns,
+            message_end_time=end_ns,
             chunk_start_offset=start,
             chunk_length=9 + length,
             message_index_offsets=offsets,
@@ -235,13 +234,13 @@ def plan_chunk(
         )
     )
     if stats.message_count == 0:
-        stats.message_start_time = chunk.start_ns
+        stats.message_start_time = start_ns
     else:
-        stats.message_start_time = min(stats.message_start_time, chunk.start_ns)
-    stats.message_end_time = max(stats.message_end_time, chunk.end_ns)
-    stats.message_count += chunk.messages
+        stats.message_start_time = min(stats.message_start_time, start_ns)
+    stats.message_end_time = max(stats.message_end_time, end_ns)
+    stats.message_count += messages
     stats.chunk_count += 1
-    return PlannedChunk(chunk, name, stored, stored_size, b"".join(parts))
+    return PlannedChunk(chunk, (start_ns, end_ns), name, stored, stored_size, b"".join(parts))
 
 
 def write_chunk(writer: Writer, chunk: ChunkOut, compression: CompressionType) -> ChunkOut:
