@@ -40,7 +40,7 @@ from torch.utils.data import Dataset
 from dataset.errors import DatasetError
 from dataset.shards import iter_split_batches, split_shard_paths
 from estimators.errors import DataError
-from estimators.imageinput import IMAGENET_MEAN, IMAGENET_STD
+from estimators.imageinput import prepare_images
 from estimators.info import load_info
 from estimators.shard_images import ShardImages, decode_bgr
 from schemas.dataset import INFO_FILE, DatasetInfo
@@ -164,21 +164,6 @@ def _resize(img: NDArray[np.uint8], size: int | None) -> NDArray[np.uint8]:
         return img
     interp = cv2.INTER_AREA if img.shape[0] > size else cv2.INTER_LINEAR
     return np.asarray(cv2.resize(img, (size, size), interpolation=interp), dtype=np.uint8)
-
-
-_MEAN_255 = tuple(float(v) for v in IMAGENET_MEAN * 255.0)
-_INV_STD = (1.0 / IMAGENET_STD).astype(np.float32)[:, None, None]
-
-
-def normalise_image(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
-    """RGB uint8 (H, W, 3) → ImageNet-normalised float32 (3, H, W): (x/255 − mean) / std.
-
-    Computed as (x − 255·mean)/255 by OpenCV's blob builder (one pass, HWC → CHW), then scaled
-    by 1/std: several times faster than NumPy broadcasting, equal to it within 1e-6."""
-    blob = cv2.dnn.blobFromImage(rgb, scalefactor=1.0 / 255.0, mean=_MEAN_255, swapRB=False)
-    out = np.asarray(blob[0], dtype=np.float32)
-    out *= _INV_STD
-    return out
 
 
 def _fixed_list(col: pa.ChunkedArray | pa.Array, width: int, name: str, where: str) -> NDArray[Any]:
@@ -354,7 +339,8 @@ class FrameDataset(Dataset[Sample]):
 
     def image(self, row: int) -> NDArray[np.float32]:
         """The network input of one row, (3, S, S) float32 ImageNet-normalised RGB."""
-        return normalise_image(np.ascontiguousarray(self.bgr(row)[..., ::-1]))
+        batch = torch.from_numpy(self.bgr(row))[None]
+        return np.asarray(prepare_images(batch, torch.device("cpu"))[0].numpy(), np.float32)
 
     def grey(self, row: int, size: int | None) -> NDArray[np.uint8]:
         """One row's frame in grey (S, S) uint8, for space-time images."""
