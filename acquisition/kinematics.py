@@ -171,20 +171,6 @@ def frame_chain(kin: ToolKinematics, q: F64) -> Chain:
     return out
 
 
-def link_frames(kin: ToolKinematics, q: F64) -> F64:
-    """Frames 1..6 and the tool tip in the base frame: ``(n, 7, 4, 4)`` homogeneous transforms."""
-    chain = frame_chain(kin, q)
-    n = chain[0][0].shape[0]
-    out = np.zeros((n, 7, 4, 4))
-    out[:, :, 3, 3] = 1.0
-    for i, (cx, cy, cz, pos) in enumerate(chain):
-        out[:, i, :3, 0] = cx
-        out[:, i, :3, 1] = cy
-        out[:, i, :3, 2] = cz
-        out[:, i, :3, 3] = pos
-    return out
-
-
 def forward(kin: ToolKinematics, q: F64) -> F64:
     """Tool-tip poses in the PSM base frame: ``(n, 4, 4)``."""
     chain = frame_chain(kin, q)

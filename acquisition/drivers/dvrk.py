@@ -189,10 +189,6 @@ class DvrkDriver(Driver[DvrkSettings]):
             )
         return out
 
-    def _jacobian_of(self, state: JointState) -> Jacobian | None:
-        """The body Jacobian at ``state``'s joint positions, stamped like it."""
-        return self._jacobians_of([state])[0]
-
     def _jacobians_of(self, states: Sequence[JointState]) -> list[Jacobian | None]:
         """The body Jacobians of a batch of joint states (``None`` where the state has not 6
         joints or no tool is configured), each computed with scalar floats: a read holds about
