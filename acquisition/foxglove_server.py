@@ -28,7 +28,7 @@ from acquisition.drivers.base import Sample
 from acquisition.errors import AcquisitionError
 from acquisition.subscription import Item, Subscription, Written
 from schemas.jsonschema import message_schema_bytes
-from schemas.messages import COMPRESSED_IMAGE_SCHEMA
+from schemas.messages import COMPRESSED_IMAGE_SCHEMA, message_json
 
 if TYPE_CHECKING:
     from acquisition.recorder import Recorder
@@ -131,7 +131,7 @@ class FoxgloveBridge:
         """Send one written item to the viewers (this thread only)."""
         if isinstance(item, Sample):
             channel = self._channel(item.topic, item.message.schema_name)
-            channel.log(item.message.model_dump_json().encode(), log_time=item.host_time_ns)
+            channel.log(message_json(item.message), log_time=item.host_time_ns)
         elif isinstance(item, Written):
             if item.image is not None:
                 msg = CompressedImage(
@@ -142,7 +142,7 @@ class FoxgloveBridge:
                 channel.log(msg.SerializeToString(), log_time=item.log_time_ns)
             elif item.message is not None:
                 channel = self._channel(item.topic, item.message.schema_name)
-                channel.log(item.message.model_dump_json().encode(), log_time=item.log_time_ns)
+                channel.log(message_json(item.message), log_time=item.log_time_ns)
             else:
                 return
         else:

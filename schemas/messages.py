@@ -7,8 +7,9 @@ words, validity). The host receive time is the MCAP ``log_time``, not a field.
 
 from __future__ import annotations
 
-from typing import Annotated, ClassVar
+from typing import Annotated, Any, ClassVar, TypeVar
 
+import orjson
 from pydantic import BaseModel, ConfigDict, Field
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -192,6 +193,56 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         ForceEstimate,
     )
 }
+
+FLAT_MESSAGE_TYPES: frozenset[type[Message]] = frozenset(
+    (WrenchSample, JointState, PoseSample, TwistSample, Jacobian, FrameInfo, ForceEstimate)
+)
+"""The message models whose fields are all JSON scalars or lists of them (no nested model):
+their validated field values serialise as pydantic does, straight from ``__dict__``."""
+
+
+M = TypeVar("M", bound=Message)
+_set = object.__setattr__
+
+
+def checked_message(cls: type[M], fields: dict[str, Any]) -> M:
+    """An instance of the flat model ``cls`` from ``fields``, values a driver has already
+    checked, without pydantic validating them a second time.
+
+    ``fields`` must hold every field, in declaration order, each of its declared type as
+    validation leaves it: ``float`` (never ``int`` or ``bool``) where a float is declared,
+    finite numbers only, ``list`` of those, ``str``, ``bool``, ``int`` (and ``None`` where
+    allowed), and lists of the declared lengths. The dict is kept, not copied. The instance
+    is the one validation gives (equal, same JSON, same fields set): a test holds every flat
+    model to that. A recorder builds thousands a second, and the validating constructor
+    costs some twice as much, all of it re-checking what the parser has just checked.
+
+    Sets the four slots ``BaseModel`` keeps, as ``model_construct`` does (pydantic 2).
+    """
+    m = cls.__new__(cls)
+    _set(m, "__dict__", fields)
+    _set(m, "__pydantic_fields_set__", set(fields))
+    _set(m, "__pydantic_extra__", None)
+    _set(m, "__pydantic_private__", None)
+    return m
+
+
+def message_json(message: Message) -> bytes:
+    """The message as compact JSON, the bytes ``model_dump_json`` gives.
+
+    A flat message (``FLAT_MESSAGE_TYPES``) is written by ``orjson`` from its fields, about a
+    third of pydantic's cost (some 1.5 against 4.8 us for a joint state): a recorder writes
+    thousands a second. Both write the shortest round-trip float and ``null`` for NaN and
+    infinities, and validation leaves only plain ``float``, ``int``, ``str`` and ``bool``
+    values. A value ``orjson`` refuses (a numpy scalar put there without validation, an
+    integer beyond 64 bits) goes to pydantic, as does every other model."""
+    if type(message) in FLAT_MESSAGE_TYPES:
+        try:
+            return orjson.dumps(message.__dict__)
+        except TypeError:
+            pass
+    return message.model_dump_json().encode()
+
 
 #: The schema name of camera images (protobuf, Foxglove's well-known schema).
 COMPRESSED_IMAGE_SCHEMA = "foxglove.CompressedImage"

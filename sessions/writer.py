@@ -30,7 +30,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from schemas import topics
 from schemas.jsonschema import message_schema_bytes
-from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message
+from schemas.messages import COMPRESSED_IMAGE_SCHEMA, Message, message_json
 from schemas.session import SessionInfo, SimulationTruth
 from schemas.version import software_version
 from sessions.checksums import with_crc
@@ -158,7 +158,7 @@ class SessionWriter:
     # -- writing ---------------------------------------------------------------------------
     def write(self, topic: str, message: Message, log_time_ns: int, sequence: int = 0) -> None:
         """Write one JSON message; ``log_time_ns`` is the host receive time (UNIX ns)."""
-        self.write_json(topic, message.model_dump_json().encode(), log_time_ns, sequence)
+        self.write_json(topic, message_json(message), log_time_ns, sequence)
 
     def write_json(self, topic: str, data: bytes, log_time_ns: int, sequence: int = 0) -> None:
         """Write an already-serialised JSON message (fast path for bulk writers).
