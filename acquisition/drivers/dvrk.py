@@ -38,7 +38,7 @@ from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
 from schemas.conditions import Tool
-from schemas.messages import Jacobian, JointState, Message
+from schemas.messages import Jacobian, JointState, Message, checked_message
 from schemas.rig import DvrkSettings
 from schemas.session import DeviceInfo
 
@@ -200,12 +200,15 @@ class DvrkDriver(Driver[DvrkSettings]):
         for i, state in enumerate(states):
             if len(state.position) != 6:
                 continue
-            out[i] = Jacobian(
-                device_time_s=state.device_time_s,
-                rows=6,
-                cols=6,
-                data=kinematics.body_jacobian_one(kin, state.position),
-                valid=state.valid,
+            out[i] = checked_message(
+                Jacobian,
+                {
+                    "device_time_s": state.device_time_s,
+                    "rows": 6,
+                    "cols": 6,
+                    "data": kinematics.body_jacobian_one(kin, state.position),
+                    "valid": state.valid,
+                },
             )
         return out
 

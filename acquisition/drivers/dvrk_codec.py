@@ -59,7 +59,14 @@ import orjson
 
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
-from schemas.messages import JointState, Message, PoseSample, TwistSample, WrenchSample
+from schemas.messages import (
+    JointState,
+    Message,
+    PoseSample,
+    TwistSample,
+    WrenchSample,
+    checked_message,
+)
 from schemas.rotations import matrix_to_quaternion_one
 
 log = logging.getLogger(__name__)
@@ -181,13 +188,16 @@ def _joint_state(payload: Any, default_names: Sequence[str]) -> JointState:
     for what, values in (("Velocity", velocity), ("Effort", effort)):
         if values and len(values) != n:
             raise PayloadError(f"{what}: {len(values)} values for {n} joints")
-    return JointState(
-        device_time_s=_timestamp(payload),
-        name=_names(payload.get("Name"), n, default_names),
-        position=position,
-        velocity=velocity,
-        effort=effort,
-        valid=_valid(payload),
+    return checked_message(
+        JointState,
+        {
+            "device_time_s": _timestamp(payload),
+            "name": _names(payload.get("Name"), n, default_names),
+            "position": position,
+            "velocity": velocity,
+            "effort": effort,
+            "valid": _valid(payload),
+        },
     )
 
 
@@ -201,24 +211,30 @@ def _pose(payload: Any) -> PoseSample:
     translation = _floats(position.get("Translation"), "Position.Translation", 3)
     moving = payload.get("MovingFrame")
     reference = payload.get("ReferenceFrame")
-    return PoseSample(
-        device_time_s=_timestamp(payload),
-        position_m=translation,
-        orientation_xyzw=matrix_to_quaternion_one(rotation),
-        reference_frame=reference if isinstance(reference, str) else "",
-        moving_frame=moving if isinstance(moving, str) else "",
-        valid=_valid(payload),
+    return checked_message(
+        PoseSample,
+        {
+            "device_time_s": _timestamp(payload),
+            "position_m": translation,
+            "orientation_xyzw": matrix_to_quaternion_one(rotation),
+            "reference_frame": reference if isinstance(reference, str) else "",
+            "moving_frame": moving if isinstance(moving, str) else "",
+            "valid": _valid(payload),
+        },
     )
 
 
 def _twist(payload: Any) -> TwistSample:
     if not isinstance(payload, dict):
         raise PayloadError("expected an object")
-    return TwistSample(
-        device_time_s=_timestamp(payload),
-        linear_mps=_floats(payload.get("VelocityLinear"), "VelocityLinear", 3),
-        angular_radps=_floats(payload.get("VelocityAngular"), "VelocityAngular", 3),
-        valid=_valid(payload),
+    return checked_message(
+        TwistSample,
+        {
+            "device_time_s": _timestamp(payload),
+            "linear_mps": _floats(payload.get("VelocityLinear"), "VelocityLinear", 3),
+            "angular_radps": _floats(payload.get("VelocityAngular"), "VelocityAngular", 3),
+            "valid": _valid(payload),
+        },
     )
 
 
@@ -248,11 +264,17 @@ def _cartesian_state_wrench(payload: Any) -> WrenchSample | None:
     rotation = _rotation(position.get("Rotation"))
     if not (_is_true(payload, "ForceIsValid") and _is_true(payload, "PositionIsValid")):
         return None
-    return WrenchSample(
-        frame_id="body",
-        device_time_s=_timestamp(payload),
-        force_n=_transposed_times(rotation, values[0], values[1], values[2]),
-        torque_nm=_transposed_times(rotation, values[3], values[4], values[5]),
+    return checked_message(
+        WrenchSample,
+        {
+            "frame_id": "body",
+            "device_time_s": _timestamp(payload),
+            "force_n": _transposed_times(rotation, values[0], values[1], values[2]),
+            "torque_nm": _transposed_times(rotation, values[3], values[4], values[5]),
+            "rdt_sequence": None,
+            "ft_sequence": None,
+            "status": None,
+        },
     )
 
 

@@ -53,7 +53,7 @@ from acquisition.drivers.rdt import (
 from acquisition.drivers.sequence import UINT32, SequenceTracker
 from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import AcquisitionError, DeviceConnectionError, DeviceError
-from schemas.messages import WrenchSample
+from schemas.messages import WrenchSample, checked_message
 from schemas.rig import NetFTSettings
 from schemas.session import DeviceInfo
 from schemas.topics import FORCE
@@ -464,15 +464,17 @@ class NetFTDriver(Driver[NetFTSettings]):
         fs, ts = self._force_scale, self._torque_scale
         if status & STATUS_ERROR_BIT:
             self._error_records += 1
-        # Validated construction: pydantic-core checks these typed fields faster than
-        # model_construct copies them.
-        message = WrenchSample(
-            frame_id="sensor",
-            device_time_s=ft_sequence / self._rate_hz,
-            force_n=[c0 * fs, c1 * fs, c2 * fs],
-            torque_nm=[c3 * ts, c4 * ts, c5 * ts],
-            rdt_sequence=rdt_sequence,
-            ft_sequence=ft_sequence,
-            status=status,
+        # Counts (int) times float scales: floats, as the model declares.
+        message = checked_message(
+            WrenchSample,
+            {
+                "frame_id": "sensor",
+                "device_time_s": ft_sequence / self._rate_hz,
+                "force_n": [c0 * fs, c1 * fs, c2 * fs],
+                "torque_nm": [c3 * ts, c4 * ts, c5 * ts],
+                "rdt_sequence": rdt_sequence,
+                "ft_sequence": ft_sequence,
+                "status": status,
+            },
         )
         return Sample(FORCE, message, host_time_ns, rdt_sequence)

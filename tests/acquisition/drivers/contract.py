@@ -25,6 +25,7 @@ import pytest
 from acquisition.clock import HostClock
 from acquisition.drivers.base import DRIVERS, Driver, Frame, Sample, driver_class
 from acquisition.errors import AcquisitionError, DeviceConnectionError
+from schemas.messages import Message, message_json
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,17 @@ def _rates(items: list[Sample | Frame]) -> dict[str, float]:
         stream: (len(t) - 1) / ((t[-1] - t[0]) / 1e9) if len(t) > 1 and t[-1] > t[0] else 0.0
         for stream, t in stamps.items()
     }
+
+
+def _assert_as_validated(message: Message) -> None:
+    """A driver's message is what pydantic's validation makes of its fields (drivers may build
+    checked messages without it: ``schemas.messages.checked_message``): equal, same fields
+    set, same JSON, plain types."""
+    validated = type(message).model_validate(dict(message.__dict__))
+    assert message == validated
+    assert message.model_fields_set == validated.model_fields_set
+    assert message_json(message) == validated.model_dump_json().encode()
+    assert message.model_dump() == validated.model_dump()
 
 
 def _all_close(rates: dict[str, float], nominal_hz: float) -> bool:
@@ -159,6 +171,9 @@ class DriverContract:
         assert _all_close(rates[-1], self.case.rate_hz), (
             f"rates {rates}, nominal {self.case.rate_hz}"
         )
+        for item in items:
+            if isinstance(item, Sample):
+                _assert_as_validated(item.message)
 
     def test_read_with_zero_timeout_returns_a_list(self) -> None:
         with self.case.device() as settings, self.make(settings) as driver:

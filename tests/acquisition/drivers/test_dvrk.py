@@ -31,7 +31,7 @@ from acquisition.fakes.rig import free_udp_port
 from acquisition.sim import SimulatedClip, simulate_clip
 from schemas import topics
 from schemas.conditions import ClipName
-from schemas.messages import JointState, PoseSample, TwistSample, WrenchSample
+from schemas.messages import JointState, PoseSample, TwistSample, WrenchSample, message_json
 from schemas.rig import DvrkSettings
 
 JS = {
@@ -104,6 +104,25 @@ def test_twist_layout() -> None:
     )
     assert isinstance(msg, TwistSample)
     assert msg.linear_mps == [1, 2, 3] and msg.angular_radps == [4, 5, 6]
+
+
+def test_integers_on_the_wire_become_the_floats_validation_gives() -> None:
+    """JSON writes whole numbers without a point; the parser builds its messages without
+    pydantic's validation, so it must turn them into floats itself."""
+    identity = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    payloads = {
+        "measured_js": {"Position": [0, 1, 2, 3, 4, 5], "Velocity": [0] * 6, "Timestamp": 3},
+        "jaw/setpoint_js": {"Position": [1], "Effort": [2], "Timestamp": 3},
+        "measured_cp": {"Position": {"Rotation": identity, "Translation": [1, 2, 3]}},
+        "local/measured_cv": {"VelocityLinear": [1, 2, 3], "VelocityAngular": [0, 0, 1]},
+        "measured_cs": {"Position": {"Rotation": identity}, "Force": [1, 2, 3, 4, 5, 6]},
+    }
+    for command, payload in payloads.items():
+        msg = parse_payload(command, payload)
+        assert msg is not None, command
+        validated = type(msg).model_validate(dict(vars(msg)))
+        assert message_json(msg) == validated.model_dump_json().encode(), command
+        assert b".0" in message_json(msg), command
 
 
 def _cs(force: list[float], rotation: list[list[float]], **flags: object) -> dict[str, object]:
