@@ -44,6 +44,11 @@ from schemas.session import DeviceInfo
 
 #: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
 MAX_DATAGRAM_BYTES = 65536
+#: Datagrams read by one system call (``StampedReceiver.recv_batch``): a 20 ms batch holds
+#: about 36; buffers of ``DATAGRAMS_PER_CALL × MAX_DATAGRAM_BYTES`` (2 MiB) are kept.
+DATAGRAMS_PER_CALL = 32
+#: Datagrams one read takes at most, so a flood cannot starve a stop request.
+MAX_DATAGRAMS_PER_READ = 1024
 
 #: Kernel receive buffer asked for, so a busy host does not drop a burst (bytes).
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
@@ -224,22 +229,24 @@ class DvrkDriver(Driver[DvrkSettings]):
         result = ParseResult()  # the whole read's messages and counts
         parse_into, stamped, messages = self.parser.parse_into, self._stamped, result.messages
         self.backlog = True  # unless the socket is found empty below
-        for _ in range(1024):  # drain what is queued, bounded so a flood cannot starve stop
+        # Drain what is queued, bounded so a flood cannot starve stop.
+        for _ in range(MAX_DATAGRAMS_PER_READ // DATAGRAMS_PER_CALL):
             try:
-                datagram, host_ns = receiver.recv(MAX_DATAGRAM_BYTES)
-            except BlockingIOError:
-                self.backlog = False
-                break
+                batch = receiver.recv_batch(MAX_DATAGRAM_BYTES, DATAGRAMS_PER_CALL)
             except OSError:
                 result.rejected += 1
                 self.backlog = False
                 break
-            first = len(messages)
-            parse_into(datagram, result)
-            for topic, message in messages[first:]:
-                if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
-                    states.append((message, host_ns))
-                out.append(stamped(topic, message, host_ns))
+            for datagram, host_ns in batch:
+                first = len(messages)
+                parse_into(datagram, result)
+                for topic, message in messages[first:]:
+                    if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
+                        states.append((message, host_ns))
+                    out.append(stamped(topic, message, host_ns))
+            if len(batch) < DATAGRAMS_PER_CALL:
+                self.backlog = False
+                break
         received = len(messages)
         if states:  # the Jacobians of the batch, each stamped like its measured_js
             jacobians = self._jacobians_of([state for state, _ in states])

@@ -13,12 +13,14 @@ or a stamp is absent or implausible, the datagram is stamped when read, as befor
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 import sys
 import time
 
 from acquisition.clock import HostClock
+from acquisition.drivers.mmsg import BatchReceiver
 
 _SO_TIMESTAMPNS: int | None = 35 if sys.platform.startswith("linux") else None
 """Linux's ``SO_TIMESTAMPNS`` (also the control-message type, ``SCM_TIMESTAMPNS``); the
@@ -53,6 +55,8 @@ class StampedReceiver:
         self._offset_ns = 0
         self._offset_due_ns = 0
         self._last_ns = 0
+        self._batch: BatchReceiver | None = None
+        self._batch_unavailable = False
 
     def _wall_to_host_ns(self, now_ns: int) -> int:
         """Wall clock minus host clock (ns), from the tightest of three paired readings, measured
@@ -89,3 +93,65 @@ class StampedReceiver:
         stamp = max(stamp, self._last_ns)  # read after the previous datagram: not before it
         self._last_ns = stamp
         return data, stamp
+
+    def recv_batch(self, bufsize: int, count: int) -> list[tuple[bytes, int]]:
+        """Every datagram queued now, up to ``count`` (each cut to ``bufsize`` bytes, as
+        ``recv`` cuts it), with its arrival time as ``recv`` gives it; ``[]`` when the socket
+        is empty. Never waits. Raises ``OSError`` as ``recv`` does.
+
+        One ``recvmmsg`` call reads them all where the system has it (``mmsg``); elsewhere one
+        ``recv`` a datagram. Datagrams without a kernel stamp take the time the batch was
+        read."""
+        batch = self._batch_of(bufsize, count)
+        if batch is None:
+            return self._recv_each(bufsize, count)
+        datagrams, stamps = batch.receive()
+        if not datagrams:
+            return []
+        now_ns = self.clock.now_ns()
+        last = self._last_ns
+        out: list[tuple[bytes, int]] = []
+        from_kernel = False
+        if stamps is None:
+            last = max(now_ns, last)
+            out = [(datagram, last) for datagram in datagrams]
+        else:
+            offset = self._wall_to_host_ns(now_ns)
+            oldest = now_ns - MAX_AGE_NS
+            for datagram, wall_ns in zip(datagrams, stamps.tolist(), strict=True):
+                arrived = wall_ns - offset
+                from_kernel = wall_ns != 0 and oldest <= arrived <= now_ns
+                # Read after the previous datagram: not stamped before it.
+                last = max(arrived if from_kernel else now_ns, last)
+                out.append((datagram, last))
+        self._last_ns = last
+        self.last_from_kernel = from_kernel
+        return out
+
+    def _batch_of(self, bufsize: int, count: int) -> BatchReceiver | None:
+        """The batch reader for these sizes (made on first use), or ``None`` where batches
+        cannot be read (no ``recvmmsg``, or not a real socket)."""
+        batch = self._batch
+        if batch is not None and batch.size == bufsize and batch.count == count:
+            return batch
+        if self._batch_unavailable:
+            return None
+        try:
+            stamp_type = _SO_TIMESTAMPNS if self.kernel_stamps else None
+            self._batch = BatchReceiver(self.sock, count, bufsize, stamp_type)
+        except (OSError, AttributeError, TypeError, ValueError):
+            self._batch_unavailable = True
+            return None
+        return self._batch
+
+    def _recv_each(self, bufsize: int, count: int) -> list[tuple[bytes, int]]:
+        out: list[tuple[bytes, int]] = []
+        while len(out) < count:
+            ready, _, _ = select.select([self.sock], [], [], 0.0)
+            if not ready:
+                break
+            try:
+                out.append(self.recv(bufsize))
+            except (BlockingIOError, InterruptedError, TimeoutError):
+                break
+        return out

@@ -1,0 +1,152 @@
+"""Many queued datagrams of a socket in one system call (Linux ``recvmmsg``), GIL held.
+
+A reader that drains its socket every ``Driver.batch_wait_s`` finds some 20-40 datagrams
+waiting. ``socket.recvmsg`` reads one a call: a Python call, a control-message list, a release
+and re-take of the GIL (a hand-off to whichever thread waits for it), and a ``BlockingIOError``
+raised to learn that the socket is empty. ``recvmmsg`` with ``MSG_DONTWAIT`` reads all of them
+into preallocated buffers at once and never blocks, so it is called through ``ctypes.PyDLL``,
+which keeps the GIL for the few microseconds it takes. The kernel's ``SO_TIMESTAMPNS`` stamps
+are read out of the control buffers as one numpy array.
+
+``BatchReceiver`` is ``None``-returning where the call is missing (not Linux, no libc symbol):
+callers then read one datagram at a time, as before.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import socket
+import sys
+from collections.abc import Callable
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+MSG_DONTWAIT: Final = 0x40
+"""Linux's ``MSG_DONTWAIT``: return what is queued, never wait."""
+MSG_TRUNC: Final = 0x20
+"""Set in a message's flags when the datagram was longer than its buffer (cut, as ``recv``
+cuts it)."""
+
+
+class _IoVec(ctypes.Structure):
+    _fields_ = (("base", ctypes.c_void_p), ("len", ctypes.c_size_t))
+
+
+class _MsgHdr(ctypes.Structure):
+    _fields_ = (
+        ("name", ctypes.c_void_p),
+        ("namelen", ctypes.c_uint32),
+        ("iov", ctypes.c_void_p),
+        ("iovlen", ctypes.c_size_t),
+        ("control", ctypes.c_void_p),
+        ("controllen", ctypes.c_size_t),
+        ("flags", ctypes.c_int),
+    )
+
+
+class _MMsgHdr(ctypes.Structure):
+    _fields_ = (("hdr", _MsgHdr), ("len", ctypes.c_uint))
+
+
+_CMSG_HEAD = ctypes.sizeof(ctypes.c_size_t) + 2 * ctypes.sizeof(ctypes.c_int)
+"""``struct cmsghdr``: length (size_t), level and type (int)."""
+_TIMESPEC = 2 * ctypes.sizeof(ctypes.c_long)
+CONTROL_BYTES: Final = socket.CMSG_SPACE(_TIMESPEC) if hasattr(socket, "CMSG_SPACE") else 32
+"""Control buffer per datagram: room for one ``SCM_TIMESTAMPNS`` message."""
+
+
+def _recvmmsg() -> Callable[..., int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.PyDLL(None, use_errno=True)  # PyDLL: the GIL stays held during the call
+        fn = libc.recvmmsg
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = (ctypes.c_int, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_void_p)
+    fn.restype = ctypes.c_int
+    call: Callable[..., int] = fn
+    return call
+
+
+_RECVMMSG = _recvmmsg()
+
+
+class BatchReceiver:
+    """Reads up to ``count`` queued datagrams of ``sock`` (each up to ``size`` bytes) a call,
+    with the kernel arrival stamps (wall clock, ns) where the socket has ``SO_TIMESTAMPNS``.
+
+    Buffers are allocated once (``count × size`` bytes). The ``bytes`` returned are copies:
+    the buffers are reused by the next call.
+    """
+
+    def __init__(self, sock: socket.socket, count: int, size: int, stamp_type: int | None) -> None:
+        if _RECVMMSG is None:
+            raise OSError(errno.ENOSYS, "recvmmsg is not available here")
+        self._call = _RECVMMSG
+        self._fd = sock.fileno()
+        self._sock = sock  # keeps the descriptor's owner alive
+        self.count = count
+        self.size = size
+        self._stamp_type = stamp_type
+        self._data = ctypes.create_string_buffer(count * size)
+        self._control = ctypes.create_string_buffer(count * CONTROL_BYTES)
+        self._iov = (_IoVec * count)()
+        self._msgs = (_MMsgHdr * count)()
+        data_at = ctypes.addressof(self._data)
+        control_at = ctypes.addressof(self._control)
+        for i in range(count):
+            self._iov[i].base = data_at + i * size
+            self._iov[i].len = size
+            hdr = self._msgs[i].hdr
+            hdr.iov = ctypes.addressof(self._iov[i])
+            hdr.iovlen = 1
+            hdr.control = control_at + i * CONTROL_BYTES
+            hdr.controllen = CONTROL_BYTES
+        self._view = memoryview(self._data).cast("B")
+        stride = ctypes.sizeof(_MMsgHdr)
+        words = np.frombuffer(memoryview(self._msgs), dtype=np.uint64).reshape(count, stride // 8)
+        self._controllen = words[:, _MsgHdr.controllen.offset // 8]
+        """Each message's control length (the kernel writes what it used; reset every call)."""
+        self._len = np.frombuffer(memoryview(self._msgs), dtype=np.uint32).reshape(
+            count, stride // 4
+        )[:, _MMsgHdr.len.offset // 4]
+        cmsg = np.frombuffer(memoryview(self._control), dtype=np.int64).reshape(
+            count, CONTROL_BYTES // 8
+        )
+        self._cmsg_len = cmsg[:, 0]
+        self._cmsg_level_type = np.frombuffer(memoryview(self._control), dtype=np.int32).reshape(
+            count, CONTROL_BYTES // 4
+        )[:, 2:4]
+        self._tv = cmsg[:, _CMSG_HEAD // 8 : _CMSG_HEAD // 8 + 2]
+
+    def receive(self) -> tuple[list[bytes], npt.NDArray[np.int64] | None]:
+        """The datagrams queued now (at most ``count``; none if the socket is empty), and per
+        datagram its kernel stamp in wall-clock ns (0 where it carries none), or ``None`` when
+        this socket is not stamped. Raises ``OSError`` as ``recv`` would (e.g. ``ECONNREFUSED``
+        after an ICMP port-unreachable)."""
+        self._controllen[:] = CONTROL_BYTES
+        n = self._call(self._fd, ctypes.addressof(self._msgs), self.count, MSG_DONTWAIT, None)
+        if n < 0:
+            err = ctypes.get_errno()
+            if err in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
+                return [], None
+            raise OSError(err, errno.errorcode.get(err, "recvmmsg failed"))
+        view, size = self._view, self.size
+        lengths = self._len[:n].tolist()
+        datagrams = [bytes(view[i * size : i * size + ln]) for i, ln in enumerate(lengths)]
+        if self._stamp_type is None:
+            return datagrams, None
+        lt = self._cmsg_level_type[:n]
+        ok = (
+            (self._controllen[:n] >= _CMSG_HEAD + _TIMESPEC)
+            & (self._cmsg_len[:n] >= _CMSG_HEAD + _TIMESPEC)
+            & (lt[:, 0] == socket.SOL_SOCKET)
+            & (lt[:, 1] == self._stamp_type)
+        )
+        tv = self._tv[:n]
+        stamps = np.where(ok, tv[:, 0] * 1_000_000_000 + tv[:, 1], 0)
+        return datagrams, stamps
