@@ -28,10 +28,12 @@ from __future__ import annotations
 import contextlib
 import http.client
 import ipaddress
+import select
 import socket
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Sequence
 from typing import ClassVar
 
 from acquisition.clock import HostClock
@@ -46,23 +48,29 @@ from acquisition.drivers.rdt import (
     RdtDecodeError,
     RdtFields,
     RdtRequest,
+    RecordRun,
     force_scale_to_n,
     torque_scale_to_nm,
     unpack_fields,
+    unpack_run,
 )
+from acquisition.drivers.rdt_samples import sample_of, samples_of_run
 from acquisition.drivers.sequence import UINT32, SequenceTracker
 from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import AcquisitionError, DeviceConnectionError, DeviceError
-from schemas.messages import WrenchSample, checked_message
 from schemas.rig import NetFTSettings
 from schemas.session import DeviceInfo
-from schemas.topics import FORCE
 
 CALIBRATION_TIMEOUT_S = 1.0
 """How long opening waits for the HTTP or TCP calibration to answer."""
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 """UDP receive buffer asked of the OS: about 0.5 s of 7 kHz real-time datagrams."""
 MAX_DATAGRAMS_PER_READ = 256
+DATAGRAMS_PER_CALL = 64
+"""Datagrams read by one system call (``StampedReceiver.recv_batch``)."""
+DATAGRAM_BYTES = 2048
+"""Receive buffer per datagram: a whole datagram of 40 records is 1440 bytes; anything longer
+is cut to this and rejected as no whole number of records."""
 BATCH_WAIT_S = 0.02
 """Seconds the recorder lets datagrams gather in the socket between reads (``Driver``): 20 to
 140 records a wake-up at 1-7 kHz instead of one (a wake-up costs the reader some 60 us of CPU
@@ -107,8 +115,6 @@ class NetFTDriver(Driver[NetFTSettings]):
         self._restarts = 0
         self._error_records = 0
         self._silent = False
-        self._sock_timeout: float | None = None
-        """The timeout last set on the socket (s; 0: non-blocking)."""
         self._opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
 
     # -- what it read ------------------------------------------------------------------------
@@ -321,22 +327,23 @@ class NetFTDriver(Driver[NetFTSettings]):
             self._restarts += 1
             self._start_stream()
 
-    def _recv_datagram(self, wait_s: float) -> tuple[bytes, int] | None:
-        """One datagram and its arrival time (UNIX ns), waiting up to ``wait_s``; or None."""
+    def _recv_batch(self, wait_s: float) -> list[tuple[bytes, int]]:
+        """The datagrams queued (with their arrival times, UNIX ns), waiting up to ``wait_s``
+        for the first; ``[]`` if none came."""
         sock, receiver = self._sock, self._receiver
         if sock is None or receiver is None:
-            return None
+            return []
         try:
-            timeout = wait_s if wait_s > 0 else 0.0
-            if timeout != self._sock_timeout:  # a system call: not again for every datagram
-                sock.settimeout(timeout)
-                self._sock_timeout = timeout
-            return receiver.recv(65536)
+            if wait_s > 0:
+                ready, _, _ = select.select([sock], [], [], wait_s)
+                if not ready:
+                    return []
+            return receiver.recv_batch(DATAGRAM_BYTES, DATAGRAMS_PER_CALL)
         except (BlockingIOError, TimeoutError, InterruptedError):
-            return None
+            return []
         except OSError:
             # ICMP port unreachable (connection refused/reset) while the device is away.
-            return None
+            return []
 
     def held_since_ns(self) -> int | None:
         """The oldest receive stamp of records a sequence tracker holds for a jump's verdict."""
@@ -360,17 +367,19 @@ class NetFTDriver(Driver[NetFTSettings]):
             else:
                 now = time.monotonic()
                 wait = min(end_s - now, self._silence_left_s(now))
-            got = self._recv_datagram(wait)
-            if got is None:
+            batch = self._recv_batch(wait)
+            if not batch:
                 self._watch_silence(time.monotonic())
                 if out or time.monotonic() >= end_s:
                     break
                 continue
-            datagrams += 1
-            n, bad, missed = self._parse_into(got[0], got[1], out)
+            datagrams += len(batch)
+            n, bad, missed = self._parse_batch(batch, out)
             received += n
             rejected += bad
             dropped += missed
+            if len(batch) < DATAGRAMS_PER_CALL:
+                break  # the socket is empty
         if received or rejected or dropped:
             self.counters.add(received=received, rejected=rejected, dropped=dropped)
         return list(out)
@@ -414,6 +423,47 @@ class NetFTDriver(Driver[NetFTSettings]):
         received, rejected, dropped = self._parse_into(data, host_time_ns, out)
         self.counters.add(received=received, rejected=rejected, dropped=dropped)
         return out
+
+    def parse_datagrams(self, batch: Sequence[tuple[bytes, int]]) -> list[Sample]:
+        """``parse_datagram`` for several datagrams in arrival order, each with its receive
+        time: the samples and counters are the same, a healthy run is decoded in one pass."""
+        out: list[Sample] = []
+        received, rejected, dropped = self._parse_batch(batch, out)
+        self.counters.add(received=received, rejected=rejected, dropped=dropped)
+        return out
+
+    def _parse_batch(
+        self, batch: Sequence[tuple[bytes, int]], out: list[Sample]
+    ) -> tuple[int, int, int]:
+        """``_parse_into`` for a read's datagrams. Where they are one run that continues both
+        counters (``rdt.unpack_run``: nearly always), the records are decoded, checked and
+        scaled as columns, a few microseconds a record less than one at a time, and give the
+        same samples; anything else goes datagram by datagram."""
+        if len(batch) > 1:
+            run = unpack_run([data for data, _ in batch])
+            ft_track, rdt_track = self._ft_track, self._rdt_track
+            if (
+                run is not None
+                and ft_track.continues(run.ft_sequence[0])
+                and rdt_track.continues(run.rdt_sequence[0])
+            ):
+                ft_track.take_run(run.ft_sequence)
+                rdt_track.take_run(run.rdt_sequence)
+                self._error_records += sum(1 for s in run.status if s & STATUS_ERROR_BIT)
+                self._samples_of_run(run, [ns for _, ns in batch], out)
+                self._last_data_s = time.monotonic()
+                self._silent = False
+                return len(run.rdt_sequence), 0, 0
+        received = rejected = dropped = 0
+        for data, host_ns in batch:
+            n, bad, missed = self._parse_into(data, host_ns, out)
+            received += n
+            rejected += bad
+            dropped += missed
+        return received, rejected, dropped
+
+    def _samples_of_run(self, run: RecordRun, stamps_ns: list[int], out: list[Sample]) -> None:
+        samples_of_run(run, stamps_ns, self._force_scale, self._torque_scale, self._rate_hz, out)
 
     def _parse_into(
         self, data: bytes, host_time_ns: int, out: list[Sample]
@@ -460,21 +510,6 @@ class NetFTDriver(Driver[NetFTSettings]):
         return received, self._rejections() - before, dropped
 
     def _sample(self, fields: RdtFields, host_time_ns: int) -> Sample:
-        rdt_sequence, ft_sequence, status, c0, c1, c2, c3, c4, c5 = fields
-        fs, ts = self._force_scale, self._torque_scale
-        if status & STATUS_ERROR_BIT:
+        if fields[2] & STATUS_ERROR_BIT:
             self._error_records += 1
-        # Counts (int) times float scales: floats, as the model declares.
-        message = checked_message(
-            WrenchSample,
-            {
-                "frame_id": "sensor",
-                "device_time_s": ft_sequence / self._rate_hz,
-                "force_n": [c0 * fs, c1 * fs, c2 * fs],
-                "torque_nm": [c3 * ts, c4 * ts, c5 * ts],
-                "rdt_sequence": rdt_sequence,
-                "ft_sequence": ft_sequence,
-                "status": status,
-            },
-        )
-        return Sample(FORCE, message, host_time_ns, rdt_sequence)
+        return sample_of(fields, host_time_ns, self._force_scale, self._torque_scale, self._rate_hz)

@@ -11,9 +11,13 @@ from __future__ import annotations
 
 import struct
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import ClassVar, Self
+
+import numpy as np
+import numpy.typing as npt
 
 from acquisition.errors import AcquisitionError
 from schemas.ati import RDT_STATUS_ERROR_BIT
@@ -141,6 +145,53 @@ def unpack_datagram(data: bytes) -> list[RdtRecord]:
         RdtRecord(rdt, ft, status, (c[0], c[1], c[2], c[3], c[4], c[5]))
         for rdt, ft, status, *c in unpack_fields(data)
     ]
+
+
+RDT_DTYPE = np.dtype([("rdt", ">u4"), ("ft", ">u4"), ("status", ">u4"), ("counts", ">i4", (6,))])
+"""``RdtRecord.FORMAT`` as a numpy record (36 bytes, big-endian)."""
+
+
+@dataclass(frozen=True, slots=True)
+class RecordRun:
+    """The records of consecutive datagrams as columns, each record one step after the one
+    before in both counters: what a healthy stream delivers between two reads."""
+
+    rdt_sequence: list[int]
+    ft_sequence: list[int]
+    status: list[int]
+    counts: npt.NDArray[np.int32]
+    """(n, 6): Fx Fy Fz Tx Ty Tz in counts."""
+    per_datagram: int
+    """Records in each datagram (1 in real-time mode)."""
+
+
+def unpack_run(datagrams: Sequence[bytes]) -> RecordRun | None:
+    """The records of ``datagrams`` as one ``RecordRun``, decoded by numpy in one pass, if
+    every datagram is a valid one of the same size and both counters advance by exactly one
+    (modulo 2³²) from each record to the next; ``None`` otherwise, and the caller takes the
+    datagrams one at a time (``unpack_fields``) to find and count what is wrong."""
+    if not datagrams:
+        return None
+    size = len(datagrams[0])
+    per = size // RdtRecord.SIZE
+    if not per or size % RdtRecord.SIZE or per > MAX_BUFFER_SIZE:
+        return None
+    if any(len(d) != size for d in datagrams):
+        return None
+    records = np.frombuffer(b"".join(datagrams), dtype=RDT_DTYPE)
+    rdt = records["rdt"].astype(np.int64)
+    ft = records["ft"].astype(np.int64)
+    if len(records) > 1 and not (
+        np.all((np.diff(rdt) & 0xFFFFFFFF) == 1) and np.all((np.diff(ft) & 0xFFFFFFFF) == 1)
+    ):
+        return None
+    return RecordRun(
+        rdt_sequence=rdt.tolist(),
+        ft_sequence=ft.tolist(),
+        status=records["status"].tolist(),
+        counts=records["counts"].astype(np.int32),
+        per_datagram=per,
+    )
 
 
 # -- TCP 49151: READCALINFO ------------------------------------------------------------------

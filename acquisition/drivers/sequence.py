@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
@@ -167,6 +168,25 @@ class SequenceTracker(Generic[T]):
         self._last = position
         self._recent.append(position)
         return self._missed(d) if d > self.step else 0
+
+    def continues(self, position: float) -> bool:
+        """Whether a record at ``position`` is exactly the next one (one ``step`` after the
+        last released, nothing held): the start of a run ``take_run`` may release whole."""
+        last = self._last
+        if last is None or self._line is not None or not math.isfinite(position):
+            return False
+        return self._advance(last, position) == self.step
+
+    def take_run(self, positions: Sequence[float]) -> None:
+        """Release a run of records, as ``follow`` for each would (none missed). The caller
+        has checked that ``continues(positions[0])`` and that each position is one ``step``
+        after the one before it."""
+        if not positions:
+            return
+        self._last = positions[-1]
+        keep = self._recent.maxlen
+        if keep:
+            self._recent.extend(positions[-keep:])
 
     def push(self, position: float, item: T) -> list[Accepted[T]]:
         """Offer one record; return the records released by it (maybe none, maybe several).
