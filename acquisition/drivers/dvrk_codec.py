@@ -57,6 +57,7 @@ from typing import Any
 
 import orjson
 
+from acquisition.drivers.dvrk_typed import UntypedError, split_commands, typed_message
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
 from schemas.messages import (
@@ -420,6 +421,32 @@ class StreamerParser:
             result.failed += 1
 
     def _parse(self, datagram: bytes, result: ParseResult) -> None:
+        commands = split_commands(datagram)
+        if commands is None:  # not a JSON object to the typed decoder: decided as JSON text
+            self._parse_standard(datagram, result)
+            return
+        if not commands:
+            result.rejected += 1
+            return
+        for command, raw in commands.items():
+            if command not in COMMAND_TOPICS:
+                result.ignored += 1
+                continue
+            self.heard.add(command)
+            try:
+                message = typed_message(command, raw)
+            except UntypedError:
+                try:
+                    payload = _decode(bytes(raw))
+                except (ValueError, RecursionError):
+                    result.rejected += 1
+                    continue
+                self._parse_command(command, payload, result)
+                continue
+            self._accept(command, message, result)
+
+    def _parse_standard(self, datagram: bytes, result: ParseResult) -> None:
+        """``_parse`` of a datagram the typed decoder refused, from its decoded JSON value."""
         try:
             decoded = _decode(datagram)
         except (ValueError, RecursionError):
@@ -441,6 +468,10 @@ class StreamerParser:
         except (PayloadError, ValueError, TypeError, OverflowError):
             result.rejected += 1
             return
+        self._accept(command, message, result)
+
+    def _accept(self, command: str, message: Message | None, result: ParseResult) -> None:
+        """Count or order one command's parsed message (``None``: it provided nothing)."""
         if message is None:
             self.not_provided[command] = self.not_provided.get(command, 0) + 1
             result.not_provided += 1

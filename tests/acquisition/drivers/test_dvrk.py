@@ -270,11 +270,11 @@ def test_parse_into_gathers_a_read_and_drops_what_a_failed_datagram_gave(
     parser.parse_into(datagram("measured_js", {**JS, "Timestamp": 1.0}), result)
     parser.parse_into(b"not json", result)
 
-    def broken(command: str, payload: object, into: ParseResult) -> None:
+    def broken(command: str, message: object, into: ParseResult) -> None:
         into.messages.append(("/x", JointState(device_time_s=None, name=[], position=[])))
         raise RuntimeError("a bug")
 
-    monkeypatch.setattr(parser, "_parse_command", broken)
+    monkeypatch.setattr(parser, "_accept", broken)
     parser.parse_into(datagram("measured_js", {**JS, "Timestamp": 1.005}), result)
     assert [topic for topic, _ in result.messages] == [topics.PSM_MEASURED_JS]
     assert result.rejected == 2 and result.failed == 1
