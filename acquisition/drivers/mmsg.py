@@ -6,7 +6,8 @@ and re-take of the GIL (a hand-off to whichever thread waits for it), and a ``Bl
 raised to learn that the socket is empty. ``recvmmsg`` with ``MSG_DONTWAIT`` reads all of them
 into preallocated buffers at once and never blocks, so it is called through ``ctypes.PyDLL``,
 which keeps the GIL for the few microseconds it takes. The kernel's ``SO_TIMESTAMPNS`` stamps
-are read out of the control buffers as one numpy array.
+are read out of the control buffers with ``struct.iter_unpack`` (numpy's per-call overhead is
+more than the work for the few dozen datagrams of a read).
 
 ``BatchReceiver`` is ``None``-returning where the call is missing (not Linux, no libc symbol):
 callers then read one datagram at a time, as before.
@@ -17,12 +18,10 @@ from __future__ import annotations
 import ctypes
 import errno
 import socket
+import struct
 import sys
 from collections.abc import Callable
 from typing import Final
-
-import numpy as np
-import numpy.typing as npt
 
 MSG_DONTWAIT: Final = 0x40
 """Linux's ``MSG_DONTWAIT``: return what is queued, never wait."""
@@ -51,8 +50,10 @@ class _MMsgHdr(ctypes.Structure):
     _fields_ = (("hdr", _MsgHdr), ("len", ctypes.c_uint))
 
 
-_CMSG_HEAD = ctypes.sizeof(ctypes.c_size_t) + 2 * ctypes.sizeof(ctypes.c_int)
-"""``struct cmsghdr``: length (size_t), level and type (int)."""
+_CMSG_FORMAT = "Niill"
+"""``struct cmsghdr`` (length size_t, level and type int) and the ``struct timespec`` after it
+(seconds and nanoseconds, long), native layout."""
+_CMSG_SIZE = struct.calcsize("@" + _CMSG_FORMAT)
 _TIMESPEC = 2 * ctypes.sizeof(ctypes.c_long)
 CONTROL_BYTES: Final = socket.CMSG_SPACE(_TIMESPEC) if hasattr(socket, "CMSG_SPACE") else 32
 """Control buffer per datagram: room for one ``SCM_TIMESTAMPNS`` message."""
@@ -107,46 +108,54 @@ class BatchReceiver:
             hdr.control = control_at + i * CONTROL_BYTES
             hdr.controllen = CONTROL_BYTES
         self._view = memoryview(self._data).cast("B")
+        self._headers = memoryview(self._msgs).cast("B")
+        self._controls = memoryview(self._control).cast("B")
+        self._fresh = bytes(self._headers)
+        """The headers as set up: the kernel writes each message's length, control length and
+        flags into them, so they are restored before every call (one copy)."""
         stride = ctypes.sizeof(_MMsgHdr)
-        words = np.frombuffer(memoryview(self._msgs), dtype=np.uint64).reshape(count, stride // 8)
-        self._controllen = words[:, _MsgHdr.controllen.offset // 8]
-        """Each message's control length (the kernel writes what it used; reset every call)."""
-        self._len = np.frombuffer(memoryview(self._msgs), dtype=np.uint32).reshape(
-            count, stride // 4
-        )[:, _MMsgHdr.len.offset // 4]
-        cmsg = np.frombuffer(memoryview(self._control), dtype=np.int64).reshape(
-            count, CONTROL_BYTES // 8
+        self._stride = stride
+        control_len_at = _MsgHdr.controllen.offset
+        len_at = _MMsgHdr.len.offset
+        self._head_of = struct.Struct(
+            f"@{control_len_at}xN{len_at - control_len_at - 8}xI{stride - len_at - 4}x"
         )
-        self._cmsg_len = cmsg[:, 0]
-        self._cmsg_level_type = np.frombuffer(memoryview(self._control), dtype=np.int32).reshape(
-            count, CONTROL_BYTES // 4
-        )[:, 2:4]
-        self._tv = cmsg[:, _CMSG_HEAD // 8 : _CMSG_HEAD // 8 + 2]
+        """One header's control length and ``msg_len``, for ``iter_unpack`` over those read."""
+        self._cmsg_of = struct.Struct(f"@{_CMSG_FORMAT}{CONTROL_BYTES - _CMSG_SIZE}x")
+        """One control buffer's first message: length, level, type, seconds, nanoseconds."""
 
-    def receive(self) -> tuple[list[bytes], npt.NDArray[np.int64] | None]:
+    def receive(self) -> tuple[list[bytes], list[int] | None]:
         """The datagrams queued now (at most ``count``; none if the socket is empty), and per
         datagram its kernel stamp in wall-clock ns (0 where it carries none), or ``None`` when
         this socket is not stamped. Raises ``OSError`` as ``recv`` would (e.g. ``ECONNREFUSED``
         after an ICMP port-unreachable)."""
-        self._controllen[:] = CONTROL_BYTES
+        ctypes.memmove(self._msgs, self._fresh, len(self._fresh))
         n = self._call(self._fd, ctypes.addressof(self._msgs), self.count, MSG_DONTWAIT, None)
-        if n < 0:
+        if n <= 0:
+            if n == 0:
+                return [], None
             err = ctypes.get_errno()
             if err in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
                 return [], None
             raise OSError(err, errno.errorcode.get(err, "recvmmsg failed"))
         view, size = self._view, self.size
-        lengths = self._len[:n].tolist()
-        datagrams = [bytes(view[i * size : i * size + ln]) for i, ln in enumerate(lengths)]
+        heads = self._head_of.iter_unpack(self._headers[: n * self._stride])
+        datagrams: list[bytes] = []
+        stamped: list[bool] = []
+        need = _CMSG_SIZE
+        for i, (control_len, length) in enumerate(heads):
+            datagrams.append(bytes(view[i * size : i * size + length]))
+            stamped.append(control_len >= need)
         if self._stamp_type is None:
             return datagrams, None
-        lt = self._cmsg_level_type[:n]
-        ok = (
-            (self._controllen[:n] >= _CMSG_HEAD + _TIMESPEC)
-            & (self._cmsg_len[:n] >= _CMSG_HEAD + _TIMESPEC)
-            & (lt[:, 0] == socket.SOL_SOCKET)
-            & (lt[:, 1] == self._stamp_type)
-        )
-        tv = self._tv[:n]
-        stamps = np.where(ok, tv[:, 0] * 1_000_000_000 + tv[:, 1], 0)
+        level, kind = socket.SOL_SOCKET, self._stamp_type
+        cmsgs = self._cmsg_of.iter_unpack(self._controls[: n * CONTROL_BYTES])
+        stamps = [
+            seconds * 1_000_000_000 + nanoseconds
+            if ok and cmsg_len >= need and cmsg_level == level and cmsg_type == kind
+            else 0
+            for ok, (cmsg_len, cmsg_level, cmsg_type, seconds, nanoseconds) in zip(
+                stamped, cmsgs, strict=True
+            )
+        ]
         return datagrams, stamps

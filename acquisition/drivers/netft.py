@@ -436,9 +436,9 @@ class NetFTDriver(Driver[NetFTSettings]):
         self, batch: Sequence[tuple[bytes, int]], out: list[Sample]
     ) -> tuple[int, int, int]:
         """``_parse_into`` for a read's datagrams. Where they are one run that continues both
-        counters (``rdt.unpack_run``: nearly always), the records are decoded, checked and
-        scaled as columns, a few microseconds a record less than one at a time, and give the
-        same samples; anything else goes datagram by datagram."""
+        counters (``rdt.unpack_run``: nearly always), they are unpacked and checked at once
+        and the sequence trackers take the whole run, and give the same samples; anything else
+        goes datagram by datagram."""
         if len(batch) > 1:
             run = unpack_run([data for data, _ in batch])
             ft_track, rdt_track = self._ft_track, self._rdt_track
@@ -449,7 +449,7 @@ class NetFTDriver(Driver[NetFTSettings]):
             ):
                 ft_track.take_run(run.ft_sequence)
                 rdt_track.take_run(run.rdt_sequence)
-                self._error_records += sum(1 for s in run.status if s & STATUS_ERROR_BIT)
+                self._error_records += sum(1 for r in run.records if r[2] & STATUS_ERROR_BIT)
                 self._samples_of_run(run, [ns for _, ns in batch], out)
                 self._last_data_s = time.monotonic()
                 self._silent = False

@@ -16,9 +16,6 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import ClassVar, Self
 
-import numpy as np
-import numpy.typing as npt
-
 from acquisition.errors import AcquisitionError
 from schemas.ati import RDT_STATUS_ERROR_BIT
 
@@ -147,26 +144,23 @@ def unpack_datagram(data: bytes) -> list[RdtRecord]:
     ]
 
 
-RDT_DTYPE = np.dtype([("rdt", ">u4"), ("ft", ">u4"), ("status", ">u4"), ("counts", ">i4", (6,))])
-"""``RdtRecord.FORMAT`` as a numpy record (36 bytes, big-endian)."""
-
-
 @dataclass(frozen=True, slots=True)
 class RecordRun:
-    """The records of consecutive datagrams as columns, each record one step after the one
-    before in both counters: what a healthy stream delivers between two reads."""
+    """The records of consecutive datagrams, each one step after the one before in both
+    counters: what a healthy stream delivers between two reads."""
 
+    records: list[RdtFields]
     rdt_sequence: list[int]
     ft_sequence: list[int]
-    status: list[int]
-    counts: npt.NDArray[np.int32]
-    """(n, 6): Fx Fy Fz Tx Ty Tz in counts."""
     per_datagram: int
     """Records in each datagram (1 in real-time mode)."""
 
 
+_MASK = 0xFFFFFFFF
+
+
 def unpack_run(datagrams: Sequence[bytes]) -> RecordRun | None:
-    """The records of ``datagrams`` as one ``RecordRun``, decoded by numpy in one pass, if
+    """The records of ``datagrams`` as one ``RecordRun``, unpacked in one ``iter_unpack``, if
     every datagram is a valid one of the same size and both counters advance by exactly one
     (modulo 2³²) from each record to the next; ``None`` otherwise, and the caller takes the
     datagrams one at a time (``unpack_fields``) to find and count what is wrong."""
@@ -178,20 +172,14 @@ def unpack_run(datagrams: Sequence[bytes]) -> RecordRun | None:
         return None
     if any(len(d) != size for d in datagrams):
         return None
-    records = np.frombuffer(b"".join(datagrams), dtype=RDT_DTYPE)
-    rdt = records["rdt"].astype(np.int64)
-    ft = records["ft"].astype(np.int64)
-    if len(records) > 1 and not (
-        np.all((np.diff(rdt) & 0xFFFFFFFF) == 1) and np.all((np.diff(ft) & 0xFFFFFFFF) == 1)
-    ):
+    records: list[RdtFields] = list(RdtRecord.FORMAT.iter_unpack(b"".join(datagrams)))
+    rdt = [r[0] for r in records]
+    ft = [r[1] for r in records]
+    rdt0, ft0 = rdt[0], ft[0]
+    steps = range(len(records))
+    if rdt != [(rdt0 + i) & _MASK for i in steps] or ft != [(ft0 + i) & _MASK for i in steps]:
         return None
-    return RecordRun(
-        rdt_sequence=rdt.tolist(),
-        ft_sequence=ft.tolist(),
-        status=records["status"].tolist(),
-        counts=records["counts"].astype(np.int32),
-        per_datagram=per,
-    )
+    return RecordRun(records=records, rdt_sequence=rdt, ft_sequence=ft, per_datagram=per)
 
 
 # -- TCP 49151: READCALINFO ------------------------------------------------------------------

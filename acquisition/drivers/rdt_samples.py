@@ -1,15 +1,12 @@
 """RDT records as ``/force_sensor/wrench`` samples: counts scaled to N and N·m, the sensor's
 sample counter over the RDT rate as the device time (s).
 
-One record at a time (``sample_of``, for the sequence checks' slow path) or a checked run of
-them as columns (``samples_of_run``); both give the same floats (an int count times a float
-scale, in IEEE double either way), built with ``checked_message``: every field is already of
-its declared type.
+One record at a time (``sample_of``) or a checked run of them (``samples_of_run``), built with
+``checked_message``: every field is already of its declared type (counts are ints, scales and
+the rate floats, so the products and quotient are floats).
 """
 
 from __future__ import annotations
-
-import numpy as np
 
 from acquisition.drivers.base import Sample
 from acquisition.drivers.rdt import RdtFields, RecordRun
@@ -49,34 +46,9 @@ def samples_of_run(
 ) -> None:
     """Append the samples of ``run``, as ``sample_of`` makes them, each datagram's records
     stamped with that datagram's arrival time (``stamps_ns``, one a datagram)."""
-    counts = run.counts.astype(np.float64)
-    forces = (counts[:, :3] * force_scale).tolist()
-    torques = (counts[:, 3:] * torque_scale).tolist()
-    times = (np.asarray(run.ft_sequence, dtype=np.float64) / rate_hz).tolist()
     per = run.per_datagram
     if per != 1:
         stamps_ns = [ns for ns in stamps_ns for _ in range(per)]
     append = out.append
-    for rdt, ft, status, t, force, torque, host_ns in zip(
-        run.rdt_sequence,
-        run.ft_sequence,
-        run.status,
-        times,
-        forces,
-        torques,
-        stamps_ns,
-        strict=True,
-    ):
-        message = checked_message(
-            WrenchSample,
-            {
-                "frame_id": "sensor",
-                "device_time_s": t,
-                "force_n": force,
-                "torque_nm": torque,
-                "rdt_sequence": rdt,
-                "ft_sequence": ft,
-                "status": status,
-            },
-        )
-        append(Sample(FORCE, message, host_ns, rdt))
+    for fields, host_ns in zip(run.records, stamps_ns, strict=True):
+        append(sample_of(fields, host_ns, force_scale, torque_scale, rate_hz))

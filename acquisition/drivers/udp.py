@@ -118,7 +118,7 @@ class StampedReceiver:
         else:
             offset = self._wall_to_host_ns(now_ns)
             oldest = now_ns - MAX_AGE_NS
-            for datagram, wall_ns in zip(datagrams, stamps.tolist(), strict=True):
+            for datagram, wall_ns in zip(datagrams, stamps, strict=True):
                 arrived = wall_ns - offset
                 from_kernel = wall_ns != 0 and oldest <= arrived <= now_ns
                 # Read after the previous datagram: not stamped before it.

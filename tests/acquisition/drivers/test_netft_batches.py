@@ -10,7 +10,13 @@ import pytest
 from acquisition.clock import HostClock
 from acquisition.drivers.base import Sample
 from acquisition.drivers.netft import NetFTDriver
-from acquisition.drivers.rdt import STATUS_ERROR_BIT, RdtRecord, pack_datagram, unpack_run
+from acquisition.drivers.rdt import (
+    STATUS_ERROR_BIT,
+    RdtRecord,
+    RecordRun,
+    pack_datagram,
+    unpack_run,
+)
 from schemas.messages import message_json
 from schemas.rig import NetFTSettings
 
@@ -32,7 +38,7 @@ def _stream(rng: random.Random, per: int, n: int) -> list[tuple[bytes, int]]:
     rdt, ft = UINT32 - 30, UINT32 - 50  # both wrap within the first runs
     out: list[tuple[bytes, int]] = []
     ns = 1_000_000_000
-    for i in range(n):
+    for _ in range(n):
         event = rng.random()
         if event < 0.004:
             rdt += per * rng.randint(1, 3)  # datagrams lost
@@ -74,9 +80,9 @@ def test_batches_decode_as_datagram_by_datagram(per: int, seed: int) -> None:
     in_runs = []
     take = batched._samples_of_run
 
-    def counted(run: object, stamps: list[int], out: list[Sample]) -> None:
+    def counted(run: RecordRun, stamps: list[int], out: list[Sample]) -> None:
         in_runs.append(len(stamps))
-        take(run, stamps, out)  # type: ignore[arg-type]
+        take(run, stamps, out)
 
     batched._samples_of_run = counted  # type: ignore[method-assign]
     got: list[Sample] = []
@@ -103,7 +109,7 @@ def test_a_run_is_only_one_of_consecutive_valid_datagrams() -> None:
     run = unpack_run([datagram(UINT32 - 1, 7), datagram(0, 8), datagram(1, 9)])
     assert run is not None
     assert run.rdt_sequence == [UINT32 - 1, 0, 1] and run.ft_sequence == [7, 8, 9]
-    assert run.counts.tolist() == [[1, 2, 3, 4, 5, 6]] * 3 and run.per_datagram == 1
+    assert [r[3:] for r in run.records] == [(1, 2, 3, 4, 5, 6)] * 3 and run.per_datagram == 1
     assert unpack_run([datagram(1, 7), datagram(3, 8)]) is None  # a lost record
     assert unpack_run([datagram(1, 7), datagram(2, 7)]) is None  # ft_sequence repeated
     assert unpack_run([datagram(1, 7), datagram(2, 8) + b"\x00"]) is None  # sizes differ

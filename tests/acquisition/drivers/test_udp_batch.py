@@ -8,7 +8,6 @@ import sys
 import time
 from collections.abc import Iterator
 
-import numpy as np
 import pytest
 
 from acquisition.clock import HostClock
@@ -101,8 +100,8 @@ class _ScriptedBatch:
     def __init__(self, wall_ns: list[int]) -> None:
         self.wall_ns = wall_ns
 
-    def receive(self) -> tuple[list[bytes], np.ndarray]:
-        return [b"d"] * len(self.wall_ns), np.array(self.wall_ns, dtype=np.int64)
+    def receive(self) -> tuple[list[bytes], list[int]]:
+        return [b"d"] * len(self.wall_ns), list(self.wall_ns)
 
 
 def test_implausible_or_missing_stamps_become_the_read_time_and_never_go_back() -> None:
