@@ -45,8 +45,8 @@ from schemas.session import DeviceInfo
 #: Largest datagram read (the streamer's JSON of a 6×6 Jacobian is about 1 KiB).
 MAX_DATAGRAM_BYTES = 65536
 #: Datagrams read by one system call (``StampedReceiver.recv_batch``): a 20 ms batch holds
-#: about 36; buffers of ``DATAGRAMS_PER_CALL × MAX_DATAGRAM_BYTES`` (2 MiB) are kept.
-DATAGRAMS_PER_CALL = 32
+#: about 36; buffers of ``DATAGRAMS_PER_CALL × MAX_DATAGRAM_BYTES`` (4 MiB) are kept.
+DATAGRAMS_PER_CALL = 64
 #: Datagrams one read takes at most, so a flood cannot starve a stop request.
 MAX_DATAGRAMS_PER_READ = 1024
 
@@ -224,10 +224,9 @@ class DvrkDriver(Driver[DvrkSettings]):
         ready, _, _ = select.select([sock], [], [], max(timeout_s, 0.0))
         if not ready:
             return []
-        out: list[Sample | Frame] = []
-        states: list[tuple[JointState, int]] = []
         result = ParseResult()  # the whole read's messages and counts
-        parse_into, stamped, messages = self.parser.parse_into, self._stamped, result.messages
+        parse_into, messages = self.parser.parse_into, result.messages
+        stamps: list[int] = []  # each message's datagram arrival time
         self.backlog = True  # unless the socket is found empty below
         # Drain what is queued, bounded so a flood cannot starve stop.
         for _ in range(MAX_DATAGRAMS_PER_READ // DATAGRAMS_PER_CALL):
@@ -238,21 +237,31 @@ class DvrkDriver(Driver[DvrkSettings]):
                 self.backlog = False
                 break
             for datagram, host_ns in batch:
-                first = len(messages)
                 parse_into(datagram, result)
-                for topic, message in messages[first:]:
-                    if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
-                        states.append((message, host_ns))
-                    out.append(stamped(topic, message, host_ns))
+                new = len(messages) - len(stamps)
+                if new == 1:
+                    stamps.append(host_ns)
+                elif new:
+                    stamps.extend([host_ns] * new)
             if len(batch) < DATAGRAMS_PER_CALL:
                 self.backlog = False
                 break
+        # Then stamped and numbered in one pass (per topic, from 0).
+        out: list[Sample | Frame] = []
+        states: list[tuple[JointState, int]] = []
+        sequences = self._sequences
+        for (topic, message), host_ns in zip(messages, stamps, strict=True):
+            seq = sequences.get(topic, 0)
+            sequences[topic] = seq + 1
+            out.append(Sample(topic, message, host_ns, seq))
+            if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
+                states.append((message, host_ns))
         received = len(messages)
         if states:  # the Jacobians of the batch, each stamped like its measured_js
             jacobians = self._jacobians_of([state for state, _ in states])
             for (_, host_ns), jacobian in zip(states, jacobians, strict=True):
                 if jacobian is not None:
-                    out.append(stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
+                    out.append(self._stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
                     received += 1
         self.ignored += result.ignored
         self.counters.add(received=received, rejected=result.rejected, dropped=result.dropped)
