@@ -32,9 +32,11 @@ from schemas.messages import Message
 from schemas.session import DeviceInfo
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Sample:
-    """One parsed message, ready for the session writer."""
+    """One parsed message, ready for the session writer; never changed once made (not
+    ``frozen``: a frozen dataclass's ``__init__`` costs three times as much, and readers make
+    thousands a second)."""
 
     topic: str
     message: Message
