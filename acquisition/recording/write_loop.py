@@ -1,11 +1,11 @@
 """The recorder's writer thread: the one owner of the ``SessionWriter``, writing what the
 readers, encoders and consumers queued, in log-time order.
 
-It wakes every ``WRITE_PERIOD_S`` and drains its whole queue (one wake-up per ~100 messages,
-not one a message). What it drains waits in a reorder buffer until no thread can still deliver
-anything older (``acquisition.reorder``: each reader's floor, the frames still being encoded),
-at most the reorder limit; so streaming readers see time move forward and chunks do not
-overlap. Log times are host UNIX ns.
+It wakes every ``WRITE_PERIOD_S`` and drains its whole queue (one wake-up per ~130 messages
+of the nominal rig, not one a message). What it drains waits in a reorder buffer until no
+thread can still deliver anything older (``acquisition.reorder``: each reader's floor, the
+frames still being encoded), at most the reorder limit; so streaming readers see time move
+forward and chunks do not overlap. Log times are host UNIX ns.
 
 The writer closes a chunk every flush span of log or wall time (``SessionWriter.tick``) and
 writes a ``RecorderStatus`` on ``/diagnostics`` once a second, queued in order like the rest;
@@ -34,8 +34,11 @@ from schemas.messages import FrameInfo, RecorderStatus
 from sessions.errors import SessionWriteError
 from sessions.writer import SessionWriter
 
-#: How often the writer wakes to drain its queue (s): one wake-up per ~100 messages.
-WRITE_PERIOD_S = 0.01
+#: How often the writer wakes to drain its queue (s). A wake-up costs the writer some 150 us of
+#: CPU besides its messages (its first instructions run cold), so it comes 20 times a second,
+#: not 100; the file and the ``written`` subscribers (viewers) see messages up to 50 ms later,
+#: the live estimator reads the readers' ``received`` stream and is not held back.
+WRITE_PERIOD_S = 0.05
 #: How often the writer checks the streams for silences and resumptions (s).
 CHECK_PERIOD_S = 0.25
 #: How often the writer writes the recorder's status on ``/diagnostics`` (s).
