@@ -1,7 +1,8 @@
 """Resampling a stream at the camera frames' instants (``docs/design.md``, "Alignment").
 
 ``interp``: streams faster than the frames are low-pass filtered below half the frame rate
-(Butterworth, zero phase with ``sosfiltfilt``, per stretch between gaps), then linearly
+(Butterworth, zero phase forward-backward with odd padding, ``schemas.filters``, per
+stretch between gaps), then linearly
 interpolated at each frame time; quaternions are slerped along the shortest arc. ``hold``: the
 latest sample at or before each frame, unfiltered (the study's extraction).
 
@@ -18,7 +19,8 @@ from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
+
+from schemas.filters import butter_sos, sosfiltfilt
 
 F64 = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -91,14 +93,14 @@ def lowpass(t_s: F64, values: F64, cutoff_hz: float, max_gap_s: float) -> F64:
     nyquist_hz = 0.5 / period
     if cutoff_hz >= nyquist_hz:
         return values
-    sos = signal.butter(FILTER_ORDER, cutoff_hz / nyquist_hz, btype="low", output="sos")
+    sos = butter_sos(FILTER_ORDER, cutoff_hz / nyquist_hz)
     out = np.array(values, dtype=np.float64, copy=True)
     pad = 3 * (2 * len(sos) + 1)
     for seg in segments(t_s, max_gap_s):
         n = seg.stop - seg.start
         if n <= pad:
             continue
-        out[seg] = signal.sosfiltfilt(sos, values[seg], axis=0, padtype="odd", padlen=pad)
+        out[seg] = sosfiltfilt(sos, values[seg], axis=0, padlen=pad)
     return out
 
 

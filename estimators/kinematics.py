@@ -31,9 +31,9 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import butter, sosfiltfilt
 
 from estimators.errors import EstimatorError
+from schemas.filters import butter_sos, sosfiltfilt
 from schemas.rotations import quaternion_to_matrix
 
 F64 = npt.NDArray[np.float64]
@@ -123,7 +123,7 @@ def joint_acceleration(qd: F64, time_s: F64, lowpass_hz: float, order: int) -> F
     rate_hz = 1.0 / float(np.median(dt))
     smooth = qd
     if lowpass_hz < 0.5 * rate_hz:
-        sos = butter(order, lowpass_hz, btype="low", fs=rate_hz, output="sos")
+        sos = butter_sos(order, lowpass_hz, fs=rate_hz)
         padlen = 3 * (2 * len(sos) + 1)
         if n > padlen:
             smooth = sosfiltfilt(sos, qd, axis=0)
