@@ -21,8 +21,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
-from scipy.spatial import ConvexHull, QhullError
 
 from dataset.errors import DatasetError
 from dataset.features import assemble_state, flatten_jacobian, joints_with_jaw
@@ -30,6 +28,7 @@ from dataset.resample import Method, Resampled, default_cutoff_hz, median_period
 from schemas import topics
 from schemas.ati import RDT_STATUS_ERROR_BIT
 from schemas.dataset import CurationParameters, QualityFlag
+from schemas.filters import butter_sos, sosfiltfilt
 from schemas.session import SessionInfo
 from sessions.arrays import JointArrays, SessionArrays
 
@@ -110,22 +109,33 @@ class ClockFit:
 
 
 def _lower_hull(x: F64, y: F64) -> npt.NDArray[np.intp]:
-    """Indices of the lower convex hull's vertices, left to right."""
-    pts = np.column_stack([x, y])
-    try:
-        hull = ConvexHull(pts)
-    except QhullError:
-        # Collinear pairs (e.g. a perfect clock): every point lies on the envelope.
-        order = np.argsort(x, kind="stable")
-        return order[[0, -1]]
-    verts = hull.vertices  # counter-clockwise for 2-D input
-    left = int(np.argmin(np.where(x[verts] == x[verts].min(), y[verts], np.inf)))
-    right_x = x[verts].max()
-    right = int(np.argmin(np.where(x[verts] == right_x, y[verts], np.inf)))
-    # Counter-clockwise from the leftmost (lowest) vertex walks the lower hull to the right.
-    rolled = np.roll(verts, -left)
-    stop = int(np.nonzero(rolled == verts[right])[0][0])
-    return np.asarray(rolled[: stop + 1], dtype=np.intp)
+    """Indices of the lower convex hull's vertices, left to right (strict: points on an edge
+    are not vertices; of points sharing the least or greatest x, the lowest ends the hull).
+
+    Quickhull on the lower side, vectorised per edge: the points below the chord of an edge
+    are the only ones that can still be vertices, and the furthest below it is one. Clock
+    pairs lie almost all above the first chord, so the work is a few passes over few points.
+    Collinear pairs (a perfect clock) give the two ends.
+    """
+    order = np.lexsort((y, x))
+    xs, ys = x[order], y[order]
+    last = int(np.searchsorted(xs, xs[-1], side="left"))
+    vertices = [0]
+    # Edges still to split, right to left on the stack so vertices come out left to right:
+    # (left end, right end, indices of the points strictly below their chord).
+    stack = [(0, last, np.arange(1, last))]
+    while stack:
+        i, j, candidates = stack.pop()
+        dx, dy = xs[j] - xs[i], ys[j] - ys[i]
+        cross = dx * (ys[candidates] - ys[i]) - dy * (xs[candidates] - xs[i])
+        below = candidates[cross < 0]
+        if below.size == 0:
+            vertices.append(j)
+            continue
+        k = int(below[np.argmin(cross[cross < 0])])
+        stack.append((k, j, below))
+        stack.append((i, k, below))
+    return np.asarray(order[vertices], dtype=np.intp)
 
 
 def fit_clock(device: str, device_time_s: F64, host_s: F64) -> ClockFit:
@@ -164,6 +174,14 @@ def fit_clock(device: str, device_time_s: F64, host_s: F64) -> ClockFit:
     )
 
 
+def _correlate_valid(a: F64, v: F64) -> F64:
+    """``c[m] = Σ_n a[m + n]·v[n]`` for every m where ``v`` lies within ``a`` (numpy's and
+    scipy's "valid" correlation), by FFT: len(a) − len(v) + 1 values."""
+    nfft = 1 << (a.size + v.size - 2).bit_length()  # ≥ the full correlation's length
+    full = np.fft.irfft(np.fft.rfft(a, nfft) * np.fft.rfft(v[::-1], nfft), nfft)
+    return np.asarray(full[v.size - 1 : a.size], dtype=np.float64)
+
+
 def refine_offset_s(
     sensor_t_s: F64,
     sensor_force_n: F64,
@@ -188,9 +206,9 @@ def refine_offset_s(
     s = np.interp(grid, sensor_t_s, np.linalg.norm(sensor_force_n, axis=1))
     r = np.interp(grid, robot_t_s, np.linalg.norm(robot_force_n, axis=1))
     # Both through the same zero-phase low-pass: noise out, no lag added.
-    sos = signal.butter(4, REFINE_CUTOFF_HZ / (grid_hz / 2), output="sos")
-    s = signal.sosfiltfilt(sos, s)
-    r = signal.sosfiltfilt(sos, r)
+    sos = butter_sos(4, REFINE_CUTOFF_HZ / (grid_hz / 2))
+    s = sosfiltfilt(sos, s)
+    r = sosfiltfilt(sos, r)
     s = s - s.mean()
     r = r - r.mean()
     # Every lag compares the same stretch of the robot's signal (no shrinking overlap, which
@@ -199,7 +217,7 @@ def refine_offset_s(
     inner = r[max_lag : r.size - max_lag]
     # Offset m of the sensor's window is lag max_lag − m (FFT correlation; window energies
     # from a running sum).
-    num = signal.correlate(s, inner, mode="valid", method="fft")[::-1]
+    num = _correlate_valid(s, inner)[::-1]
     sq = np.concatenate([[0.0], np.cumsum(s * s)])
     m = np.arange(2 * max_lag + 1)[::-1]
     energy = sq[m + inner.size] - sq[m]

@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dataset.align import ClockFitError, fit_clock, refine_offset_s
+from dataset.align import (
+    ClockFitError,
+    _correlate_valid,
+    _lower_hull,
+    fit_clock,
+    refine_offset_s,
+)
 from dataset.curate import curate_clip
 from dataset.resample import lowpass
 from schemas.dataset import CurationParameters
@@ -163,3 +169,46 @@ def test_refined_force_offset_is_applied_and_recorded(session6: Path) -> None:
     # The sensor's clock moved by the shift: its offset (device reading at host 0) changes.
     moved = (plain["force_sensor"]["offset_s"] - fit["offset_s"]) / fit["refined_shift_s"]
     assert moved == pytest.approx(1.0, rel=1e-3)
+
+
+def _scipy_lower_hull(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The lower hull as Qhull gives it (the reference the numpy hull replaced)."""
+    from scipy.spatial import ConvexHull
+
+    verts = ConvexHull(np.column_stack([x, y])).vertices  # counter-clockwise
+    left = int(np.argmin(np.where(x[verts] == x[verts].min(), y[verts], np.inf)))
+    right = int(np.argmin(np.where(x[verts] == x[verts].max(), y[verts], np.inf)))
+    rolled = np.roll(verts, -left)
+    return rolled[: int(np.nonzero(rolled == verts[right])[0][0]) + 1]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_lower_hull_equals_qhulls(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 3000))
+    x = rng.uniform(0.0, 100.0, n)
+    if seed % 2:
+        x = np.sort(x)  # clock pairs arrive in device-time order
+    if seed % 3 == 0:
+        x = np.round(x)  # ties in x: the lowest of each end column ends the hull
+    y = 1e-5 * x + rng.exponential(1e-3, n)
+    got = _lower_hull(x, y)
+    assert np.array_equal(got, _scipy_lower_hull(x, y))
+    assert np.all(np.diff(x[got]) > 0)
+
+
+def test_lower_hull_of_collinear_pairs_is_their_two_ends() -> None:
+    x = np.array([3.0, 1.0, 2.0, 0.0, 4.0])
+    assert _lower_hull(x, 2.0 * x + 1.0).tolist() == [3, 4]
+
+
+def test_fft_correlation_equals_scipys_valid_mode() -> None:
+    from scipy import signal
+
+    rng = np.random.default_rng(4)
+    for n, m in [(1000, 101), (20_000, 19_799), (7, 7)]:
+        a, v = rng.standard_normal(n), rng.standard_normal(m)
+        expected = signal.correlate(a, v, mode="valid", method="fft")
+        got = _correlate_valid(a, v)
+        assert got.shape == expected.shape
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
