@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import mmap
 import struct
-import zlib
 from collections.abc import Iterator
 from io import BytesIO
 from operator import attrgetter
@@ -23,6 +22,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+from isal import isal_zlib
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Chunk
@@ -190,10 +190,12 @@ def load_chunk(
 
 
 def _crc32(records: ChunkRecords) -> int:
+    """CRC-32 (zlib's) of the records, by ISA-L: a session is mostly image chunks, and ISA-L
+    checks them about three times as fast as zlib."""
     if records.start == 0 and records.stop == len(records.buf):
-        return zlib.crc32(records.buf)
+        return int(isal_zlib.crc32(records.buf))
     with memoryview(records.buf) as view, view[records.start : records.stop] as part:
-        return zlib.crc32(part)
+        return int(isal_zlib.crc32(part))
 
 
 def read_chunk(buf: Buffer, offset: int, limit: int) -> tuple[Chunk, bytes, int]:

@@ -23,7 +23,8 @@ def session(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
 
 
 class _CrcCount:
-    """``zlib.crc32`` as ``sessions.records`` calls it, counting the bytes it checks."""
+    """The chunk CRC as ``sessions.records`` calls it (ISA-L's ``crc32``), counting the bytes it
+    checks."""
 
     def __init__(self) -> None:
         self.bytes = 0
@@ -37,10 +38,10 @@ class _CrcCount:
 def crc(monkeypatch: pytest.MonkeyPatch) -> _CrcCount:
     count = _CrcCount()
 
-    class _Zlib:
+    class _IsalZlib:
         crc32 = count
 
-    monkeypatch.setattr(records, "zlib", _Zlib)
+    monkeypatch.setattr(records, "isal_zlib", _IsalZlib)
     return count
 
 
