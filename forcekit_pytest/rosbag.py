@@ -26,9 +26,9 @@ import cv2
 import numpy as np
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
-from scipy.spatial.transform import Rotation
 
 from acquisition.sim.clip import SimulatedClip
+from schemas.rotations import quaternion_to_matrix
 
 #: The arm the bag's dVRK topics are named after.
 ARM = "PSM2"
@@ -97,9 +97,10 @@ def write_study_bag(clip: SimulatedClip, path: Path) -> Path:
 
     p = clip.psm
     arm = f"/dvrk/{ARM}/"
+    tip_rotations = quaternion_to_matrix(p.tip_orientation_xyzw)  # base frame ← tip frame
     for i in range(0, len(p.t_s), PSM_DECIMATION):
         ns = int(p.host_receive_ns[i])
-        rot = Rotation.from_quat(p.tip_orientation_xyzw[i]).as_matrix()
+        rot = tip_rotations[i]
         pose = t["geometry_msgs/msg/Pose"](
             position=t["geometry_msgs/msg/Point"](*map(float, p.tip_position_m[i])),
             orientation=t["geometry_msgs/msg/Quaternion"](*map(float, p.tip_orientation_xyzw[i])),
