@@ -429,10 +429,8 @@ class StreamerParser:
             result.rejected += 1
             return
         for command, raw in commands.items():
-            if command not in COMMAND_TOPICS:
-                result.ignored += 1
+            if not self._known(command, result):
                 continue
-            self.heard.add(command)
             try:
                 message = typed_message(command, raw)
             except UntypedError:
@@ -456,11 +454,17 @@ class StreamerParser:
             result.rejected += 1
             return
         for command, payload in decoded.items():
-            if command not in COMMAND_TOPICS:
-                result.ignored += 1
-                continue
-            self.heard.add(command)
-            self._parse_command(command, payload, result)
+            if self._known(command, result):
+                self._parse_command(command, payload, result)
+
+    def _known(self, command: str, result: ParseResult) -> bool:
+        """Whether ``command`` is one this parser reads (then it counts as heard); an unknown
+        one is counted as ignored."""
+        if command not in COMMAND_TOPICS:
+            result.ignored += 1
+            return False
+        self.heard.add(command)
+        return True
 
     def _parse_command(self, command: str, payload: Any, result: ParseResult) -> None:
         try:
