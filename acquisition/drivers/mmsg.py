@@ -9,8 +9,9 @@ which keeps the GIL for the few microseconds it takes. The kernel's ``SO_TIMESTA
 are read out of the control buffers with ``struct.iter_unpack`` (numpy's per-call overhead is
 more than the work for the few dozen datagrams of a read).
 
-``BatchReceiver`` is ``None``-returning where the call is missing (not Linux, no libc symbol):
-callers then read one datagram at a time, as before.
+Where the call is missing (not Linux, no libc symbol) ``BatchReceiver`` refuses to be made
+(``OSError``, ``ENOSYS``) and ``udp.StampedReceiver`` reads one datagram at a time, as before.
+A datagram longer than its buffer is cut to it, as ``recv`` cuts it.
 """
 
 from __future__ import annotations
@@ -25,9 +26,6 @@ from typing import Final
 
 MSG_DONTWAIT: Final = 0x40
 """Linux's ``MSG_DONTWAIT``: return what is queued, never wait."""
-MSG_TRUNC: Final = 0x20
-"""Set in a message's flags when the datagram was longer than its buffer (cut, as ``recv``
-cuts it)."""
 
 
 class _IoVec(ctypes.Structure):
