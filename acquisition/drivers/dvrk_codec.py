@@ -40,6 +40,10 @@ are ignored without counting. ``null`` fields become empty lists (efforts) or ``
 A payload without a device time has nothing to order by, so every one is kept: duplicates are
 decided by device time only, never by equal values.
 
+Datagrams are decoded in two ways that decide alike: first into typed structs
+(``acquisition.drivers.dvrk_typed``, in C: nearly every datagram a streamer sends), and what
+those do not take as it is through ``orjson`` and this module's checks, field by field.
+
 The codec works on bytes and knows no socket: the driver (``acquisition.drivers.dvrk``) feeds
 it what it receives, and tests and benchmarks feed it datagrams directly. The fake
 (``acquisition.fakes.dvrk``) writes its poses with ``schemas.rotations.quaternion_to_matrix``,
