@@ -100,3 +100,26 @@ def matrix_to_quaternion_one(rotation: Sequence[Sequence[float]]) -> list[float]
     norm = math.sqrt(x * x + y * y + z * z + w * w)
     sign = -1.0 if w < 0.0 else 1.0
     return [sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm]
+
+
+def determinant_one(m: Sequence[Sequence[float]]) -> float:
+    """The determinant of one 3×3 matrix (row-major nested sequences), in plain Python."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    return (
+        m00 * (m11 * m22 - m12 * m21)
+        - m01 * (m10 * m22 - m12 * m20)
+        + m02 * (m10 * m21 - m11 * m20)
+    )
+
+
+def transposed_times_one(
+    rotation: Sequence[Sequence[float]], x: float, y: float, z: float
+) -> list[float]:
+    """``Rᵀ · (x, y, z)`` for one row-major 3×3 ``rotation``, in plain Python (one small
+    product a datagram, where numpy's set-up costs more than the arithmetic)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
+    return [
+        r00 * x + r10 * y + r20 * z,
+        r01 * x + r11 * y + r21 * z,
+        r02 * x + r12 * y + r22 * z,
+    ]

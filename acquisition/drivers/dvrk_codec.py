@@ -61,7 +61,12 @@ from typing import Any
 
 import orjson
 
-from acquisition.drivers.dvrk_typed import UntypedError, split_commands, typed_message
+from acquisition.drivers.dvrk_typed import (
+    DETERMINANT_RANGE,
+    UntypedError,
+    split_commands,
+    typed_message,
+)
 from acquisition.drivers.sequence import SequenceTracker
 from schemas import topics
 from schemas.messages import (
@@ -72,7 +77,7 @@ from schemas.messages import (
     WrenchSample,
     checked_message,
 )
-from schemas.rotations import matrix_to_quaternion_one
+from schemas.rotations import determinant_one, matrix_to_quaternion_one, transposed_times_one
 
 log = logging.getLogger(__name__)
 
@@ -170,12 +175,9 @@ def _rotation(value: Any) -> list[list[float]]:
     if not isinstance(value, list) or len(value) != 3:
         raise PayloadError("Position.Rotation: expected 3 rows")
     rows = [_floats(row, "Position.Rotation row", 3) for row in value]
-    det = (
-        rows[0][0] * (rows[1][1] * rows[2][2] - rows[1][2] * rows[2][1])
-        - rows[0][1] * (rows[1][0] * rows[2][2] - rows[1][2] * rows[2][0])
-        + rows[0][2] * (rows[1][0] * rows[2][1] - rows[1][1] * rows[2][0])
-    )
-    if not 0.5 < det < 1.5:
+    det = determinant_one(rows)
+    low, high = DETERMINANT_RANGE
+    if not low < det < high:
         raise PayloadError(f"Position.Rotation: not a rotation (determinant {det:.3g})")
     return rows
 
@@ -274,24 +276,13 @@ def _cartesian_state_wrench(payload: Any) -> WrenchSample | None:
         {
             "frame_id": "body",
             "device_time_s": _timestamp(payload),
-            "force_n": _transposed_times(rotation, values[0], values[1], values[2]),
-            "torque_nm": _transposed_times(rotation, values[3], values[4], values[5]),
+            "force_n": transposed_times_one(rotation, values[0], values[1], values[2]),
+            "torque_nm": transposed_times_one(rotation, values[3], values[4], values[5]),
             "rdt_sequence": None,
             "ft_sequence": None,
             "status": None,
         },
     )
-
-
-def _transposed_times(rotation: list[list[float]], x: float, y: float, z: float) -> list[float]:
-    """``Rᵀ · (x, y, z)`` for a row-major 3×3 ``rotation`` (scalar floats: one small product a
-    datagram, where numpy's set-up costs more than the arithmetic)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
-    return [
-        r00 * x + r10 * y + r20 * z,
-        r01 * x + r11 * y + r21 * z,
-        r02 * x + r12 * y + r22 * z,
-    ]
 
 
 def _not_serialised(payload: Any) -> None:

@@ -31,7 +31,11 @@ from schemas.messages import (
     WrenchSample,
     checked_message,
 )
-from schemas.rotations import matrix_to_quaternion_one
+from schemas.rotations import determinant_one, matrix_to_quaternion_one, transposed_times_one
+
+#: A 3×3 matrix is read as a rotation when its determinant lies strictly within this range
+#: (the streamer's are 1 to rounding; a reflection, a scaled matrix or garbage is not).
+DETERMINANT_RANGE = (0.5, 1.5)
 
 
 class UntypedError(Exception):
@@ -99,10 +103,8 @@ def _rotation(rows: list[list[float]]) -> list[list[float]]:
     """The 3×3 rotation (row-major) as given, if it is one (as ``dvrk_codec._rotation``)."""
     if len(rows) != 3 or len(rows[0]) != 3 or len(rows[1]) != 3 or len(rows[2]) != 3:
         raise UntypedError
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
-    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20)
-    det += r02 * (r10 * r21 - r11 * r20)
-    if not 0.5 < det < 1.5:
+    low, high = DETERMINANT_RANGE
+    if not low < determinant_one(rows) < high:
         raise UntypedError
     return rows
 
@@ -196,7 +198,7 @@ def _state_wrench(raw: msgspec.Raw) -> WrenchSample | None:
     force = p.Force
     if len(force) != 6 or p.Position is None:
         raise UntypedError
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation(p.Position.Rotation)
+    rotation = _rotation(p.Position.Rotation)
     if not (p.ForceIsValid and p.PositionIsValid):
         return None
     fx, fy, fz, tx, ty, tz = force
@@ -205,16 +207,8 @@ def _state_wrench(raw: msgspec.Raw) -> WrenchSample | None:
         {
             "frame_id": "body",
             "device_time_s": p.Timestamp,
-            "force_n": [
-                r00 * fx + r10 * fy + r20 * fz,
-                r01 * fx + r11 * fy + r21 * fz,
-                r02 * fx + r12 * fy + r22 * fz,
-            ],
-            "torque_nm": [
-                r00 * tx + r10 * ty + r20 * tz,
-                r01 * tx + r11 * ty + r21 * tz,
-                r02 * tx + r12 * ty + r22 * tz,
-            ],
+            "force_n": transposed_times_one(rotation, fx, fy, fz),
+            "torque_nm": transposed_times_one(rotation, tx, ty, tz),
             "rdt_sequence": None,
             "ft_sequence": None,
             "status": None,

@@ -10,7 +10,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from schemas.rotations import matrix_to_quaternion, matrix_to_quaternion_one, quaternion_to_matrix
+from schemas.rotations import (
+    determinant_one,
+    matrix_to_quaternion,
+    matrix_to_quaternion_one,
+    quaternion_to_matrix,
+    transposed_times_one,
+)
 
 QUATERNIONS = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
     lambda q: sum(v * v for v in q) > 0.01
@@ -52,3 +58,13 @@ def test_shapes_are_checked() -> None:
         matrix_to_quaternion(np.eye(3))
     with pytest.raises(ValueError, match=r"\(n, 4\)"):
         quaternion_to_matrix([1.0, 0.0, 0.0, 0.0])
+
+
+def test_scalar_determinant_and_transposed_product_match_numpy() -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        m = rng.normal(size=(3, 3))
+        v = rng.normal(size=3)
+        rows = m.tolist()
+        assert determinant_one(rows) == pytest.approx(np.linalg.det(m), rel=1e-12, abs=1e-12)
+        assert np.allclose(transposed_times_one(rows, *v.tolist()), m.T @ v, rtol=1e-13)
