@@ -38,7 +38,7 @@ from acquisition.drivers.udp import StampedReceiver
 from acquisition.errors import DeviceConnectionError
 from schemas import topics
 from schemas.conditions import Tool
-from schemas.messages import Jacobian, JointState, Message, checked_message
+from schemas.messages import Jacobian, JointState, checked_message
 from schemas.rig import DvrkSettings
 from schemas.session import DeviceInfo
 
@@ -246,31 +246,27 @@ class DvrkDriver(Driver[DvrkSettings]):
             if len(batch) < DATAGRAMS_PER_CALL:
                 self.backlog = False
                 break
-        # Then stamped and numbered in one pass (per topic, from 0).
+        # The Jacobians of the read, each stamped like its measured_js.
+        states = [
+            (message, host_ns)
+            for (topic, message), host_ns in zip(messages, stamps, strict=True)
+            if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState)
+        ]
+        jacobians = self._jacobians_of([state for state, _ in states]) if states else []
+        for (_, host_ns), jacobian in zip(states, jacobians, strict=True):
+            if jacobian is not None:
+                messages.append((topics.PSM_JACOBIAN, jacobian))
+                stamps.append(host_ns)
+        # Then every message stamped and numbered (per topic, from 0) in one pass.
         out: list[Sample | Frame] = []
-        states: list[tuple[JointState, int]] = []
         sequences = self._sequences
         for (topic, message), host_ns in zip(messages, stamps, strict=True):
             seq = sequences.get(topic, 0)
             sequences[topic] = seq + 1
             out.append(Sample(topic, message, host_ns, seq))
-            if topic == topics.PSM_MEASURED_JS and isinstance(message, JointState):
-                states.append((message, host_ns))
-        received = len(messages)
-        if states:  # the Jacobians of the batch, each stamped like its measured_js
-            jacobians = self._jacobians_of([state for state, _ in states])
-            for (_, host_ns), jacobian in zip(states, jacobians, strict=True):
-                if jacobian is not None:
-                    out.append(self._stamped(topics.PSM_JACOBIAN, jacobian, host_ns))
-                    received += 1
         self.ignored += result.ignored
-        self.counters.add(received=received, rejected=result.rejected, dropped=result.dropped)
+        self.counters.add(received=len(out), rejected=result.rejected, dropped=result.dropped)
         return out
-
-    def _stamped(self, topic: str, message: Message, host_ns: int) -> Sample:
-        seq = self._sequences.get(topic, 0)
-        self._sequences[topic] = seq + 1
-        return Sample(topic, message, host_ns, seq)
 
     def _recv(self, timeout_s: float) -> list[Sample | Frame]:
         return self._receive(timeout_s)
