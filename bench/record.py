@@ -16,8 +16,9 @@ CPU beyond image encoding is its threads' CPU less the encoders' and less the re
 camera fake does inside the camera reader (the render floor × frames recorded); the goal for
 the nominal rig is at most 0.2 core and 40 us per non-image message.
 
-Also the PNG strategy the encoders use (zlib Huffman-only, ``Up`` filter) against the RLE
-strategy on the same simulated frames: CPU per frame and bytes, both lossless.
+Also the PNG encoder the recorder uses (ISA-L's deflate, ``Up`` filter) against OpenCV's with
+zlib's Huffman-only and RLE strategies on the same simulated frames: CPU per frame and bytes,
+all lossless.
 Run: ``nice .venv/bin/python bench/record.py [--seconds 60] [--netft-seconds 30]``.
 """
 
