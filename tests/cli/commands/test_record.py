@@ -44,9 +44,11 @@ def test_record_simulated_then_refuse_overwrite_then_recover(tmp_path: Path) -> 
         "--encoding",
         "jpeg",
     ]
+    # Children of earlier tests (a curation pool's fork server, say) may outlive them.
+    before = set(psutil.Process().children())
     result = runner.invoke(app(), args)
     assert result.exit_code == 0, result.output
-    assert psutil.Process().children() == []  # the fakes' child process is gone
+    assert set(psutil.Process().children()) <= before  # the fakes' child process is gone
     session = tmp_path / "C_M1_T1_02.mcap"
     assert session.exists() and "wrote" in result.output
     with session.open("rb") as f:
