@@ -15,5 +15,11 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     "$VENV/bin/python" -m pip install --quiet -e "$ROOT[dev]"
     echo "$want" > "$stamp"
 fi
+# The package is installed editable, so pip compiled none of its bytecode; compile it here
+# (only what changed), so that every process (the CLI, each pool worker's fork server) starts
+# from bytecode even where PYTHONDONTWRITEBYTECODE keeps Python from writing it.
+"$VENV/bin/python" -m compileall -q -j 0 \
+    "$ROOT/schemas" "$ROOT/sessions" "$ROOT/acquisition" "$ROOT/dataset" "$ROOT/estimators" \
+    "$ROOT/cli" "$ROOT/forcekit_pytest" >/dev/null
 export PATH="$VENV/bin:$PATH"
 cd "$ROOT"
