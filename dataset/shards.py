@@ -9,11 +9,15 @@ no timestamps), and a shard appears under its final name only when whole.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import queue
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import pyarrow as pa
@@ -23,7 +27,7 @@ import pyarrow.parquet as pq
 from dataset.errors import DatasetError
 from schemas.dataset import DATA_DIR, INFO_FILE, ROW_COLUMNS, ShardInfo, load_dataset_info
 from schemas.errors import SchemaError
-from schemas.files import atomic_path, sha256_file
+from schemas.files import atomic_path
 from schemas.manifest import Split
 
 #: A shard's file name under ``data/{split}/``.
@@ -96,31 +100,75 @@ def _column_compression() -> dict[str, str]:
     return out
 
 
-def write_table_atomic(table: pa.Table, path: Path, *, digest: bool = True) -> tuple[str, int]:
-    """Write ``table`` to ``path`` via a temporary name; returns (sha256, size in bytes).
+class _HashedFile:
+    """A binary file that Parquet writes into while a second thread hashes what was written
+    (hashlib releases the GIL), so the shard's sha256 costs no pass over the file after it."""
 
-    ``digest=False`` skips hashing the written file (the sha256 returned is ``""``), for files
-    nobody records a hash of, such as the per-clip cache.
-    """
+    closed = False
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+        self._size = 0
+        self._digest = hashlib.sha256()
+        self._blocks: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._hash, name="shard-sha256", daemon=True)
+        self._thread.start()
+
+    def _hash(self) -> None:
+        while (block := self._blocks.get()) is not None:
+            self._digest.update(block)
+
+    def write(self, data: bytes) -> int:
+        block = data if isinstance(data, bytes) else bytes(data)  # queued: must not change
+        self._blocks.put(block)
+        self._size += len(block)
+        return self._f.write(block)
+
+    def tell(self) -> int:
+        return self._size
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self.closed = True
+
+    def finish(self) -> tuple[str, int]:
+        """Wait for the hash: (sha256 of every byte written, their count)."""
+        self._blocks.put(None)
+        self._thread.join()
+        return self._digest.hexdigest(), self._size
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> tuple[str, int]:
+    """Write ``table`` to ``path`` via a temporary name; returns (sha256, size in bytes)."""
     codecs = _column_compression()
     try:
-        with atomic_path(path) as tmp:
-            pq.write_table(
-                table,
-                tmp,
-                row_group_size=ROW_GROUP_ROWS,
-                compression=codecs,
-                compression_level={
-                    name: COMPRESSION_LEVEL
-                    for name, codec in codecs.items()
-                    if codec == COMPRESSION
-                },
-                use_dictionary=list(DICTIONARY_COLUMNS),
-                write_statistics=True,
-                version="2.6",
-            )
-            sha = sha256_file(tmp) if digest else ""
-            size = tmp.stat().st_size
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            sink = _HashedFile(f)
+            try:
+                pq.write_table(
+                    table,
+                    sink,
+                    row_group_size=ROW_GROUP_ROWS,
+                    compression=codecs,
+                    compression_level={
+                        name: COMPRESSION_LEVEL
+                        for name, codec in codecs.items()
+                        if codec == COMPRESSION
+                    },
+                    use_dictionary=list(DICTIONARY_COLUMNS),
+                    write_statistics=True,
+                    version="2.6",
+                )
+            finally:
+                sha, size = sink.finish()
     except OSError as exc:
         raise ShardError(f"{path}: cannot write shard: {exc.strerror or exc}") from exc
     return sha, size
@@ -188,7 +236,9 @@ class SplitShardWriter:
             return
         index = len(self.shards)
         rel = f"{DATA_DIR}/{self.split.value}/{SHARD_PATTERN.format(index=index)}"
-        table = pa.concat_tables(self._pending.tables).combine_chunks()
+        # Written as the clips' chunks lie (combining them would copy every image once more):
+        # the row groups are the same, and the chunks follow from the inputs alone.
+        table = pa.concat_tables(self._pending.tables)
         sha, size = write_table_atomic(table.cast(shard_schema()), self.root / rel)
         self.shards.append(
             ShardInfo(
