@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import statistics
 import warnings
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import CancelledError, Executor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -32,10 +33,13 @@ from dataset.errors import CurationError, DatasetError, OutputExistsError
 from dataset.executor import ClipProgress, JobBackend, run_jobs
 from dataset.images import ImagePlan, process_frame
 from dataset.jobs import (
+    CACHE_SUFFIX,
     WORK_DIR,
     ClipJob,
     ClipSummary,
+    RunChecks,
     check_session,
+    commit_cached,
     load_cached,
     plan_jobs,
     read_cached_rows,
@@ -243,25 +247,36 @@ def run_job(job: ClipJob, progress: ClipProgress | None = None) -> ClipSummary:
     session metadata checked against the manifest entry) and cache it.
 
     The source's hash is checked beside curating it (``source_checked``), and always before
-    anything is cached or returned.
+    anything is cached or returned; unless the run checks it (``checked_by_run``), when the
+    rows are left pending for the run to commit.
     """
-    with source_checked(job) as check:
+    if job.checked_by_run:
         cached = load_cached(job)
         if cached is not None:
-            check.result()
             return cached
-        result = curate_clip(
-            job.source,
-            job.params,
-            job.trim,
-            progress,
-            job.camera_latency_s,
-            job.salvage,
-            check_info=partial(check_session, job),
-        )
-        check.result()
+        result = _curate_job(job, progress)
+    else:
+        with source_checked(job) as check:
+            cached = load_cached(job)
+            if cached is not None:
+                check.result()
+                return cached
+            result = _curate_job(job, progress)
+            check.result()
     store_cached(job, result.table, result.summary)
     return result.summary
+
+
+def _curate_job(job: ClipJob, progress: ClipProgress | None) -> ClipResult:
+    return curate_clip(
+        job.source,
+        job.params,
+        job.trim,
+        progress,
+        job.camera_latency_s,
+        job.salvage,
+        check_info=partial(check_session, job),
+    )
 
 
 @dataclass(frozen=True)
@@ -282,16 +297,45 @@ EventSink = Callable[[CurationEvent], None]
 def _execute(
     jobs: list[ClipJob], workers: int, executor: Executor | JobBackend | None, emit: EventSink
 ) -> dict[str, ClipSummary]:
+    """Run every job; a local pool's sources are checked by this process (``RunChecks``),
+    every other run's beside each task."""
     summaries: dict[str, ClipSummary] = {}
+    checks = RunChecks(jobs) if executor is None and workers > 1 else None
+    if checks is not None:
+        jobs = [dataclasses.replace(j, checked_by_run=True) for j in jobs]
 
     def on_frames(clip: str, done: int, total: int) -> None:
+        failure = None if checks is None else checks.first_failure()
+        if failure is not None:  # stop now, not when the clip's task ends
+            raise failure
         emit(CurationEvent("frames", clip=clip, done=done, total=total))
 
     def finished(job: ClipJob, s: ClipSummary) -> None:
+        if checks is not None:
+            checks.wait(job)
+            if not s.cached:
+                commit_cached(job)
         summaries[job.clip] = s
         emit(CurationEvent("clip", clip=job.clip, done=s.rows, detail=_clip_detail(s)))
 
-    run_jobs(run_job, jobs, on_frames, finished, workers=workers, executor=executor)
+    def failed(job: ClipJob, exc: BaseException) -> None:
+        # As beside a task: a changed source is the error, whatever reading it did.
+        if checks is None:
+            return
+        try:
+            checks.wait(job)
+        except CancelledError:
+            return
+        except BaseException as source_error:
+            raise source_error from exc
+
+    try:
+        run_jobs(
+            run_job, jobs, on_frames, finished, failed=failed, workers=workers, executor=executor
+        )
+    finally:
+        if checks is not None:
+            checks.close()
     return summaries
 
 
@@ -421,7 +465,7 @@ def _note_work_kept(exc: DatasetError, work_dir: Path) -> None:
     ``work_dir`` when it holds none). A worker killed mid-write (a cancelled cluster task,
     say) can leave a cache file's temporary behind: those go, whole cache files stay."""
     _remove_strays(work_dir)
-    if work_dir.is_dir() and not any(work_dir.glob("*.parquet")):
+    if work_dir.is_dir() and not any(work_dir.glob(f"*{CACHE_SUFFIX}")):
         shutil.rmtree(work_dir, ignore_errors=True)
         return
     if exc.args and isinstance(exc.args[0], str):
@@ -473,7 +517,8 @@ def _build(
     sizes = sorted({s.image_size for s in all_s})
     info = DatasetInfo(
         software_version=software_version(),
-        fps=round(float(np.median([s.fps for s in all_s])), 3),
+        # statistics, not numpy: np.median imports numpy.ma (20 ms) for a handful of values.
+        fps=round(float(statistics.median(s.fps for s in all_s)), 3),
         image_size=sizes[0] if len(sizes) == 1 else None,
         splits=splits,
         shards=shards,

@@ -29,6 +29,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from functools import partial
 from multiprocessing import get_context
 from multiprocessing.queues import Queue
 from types import TracebackType
@@ -204,6 +205,7 @@ def run_jobs(
     on_frames: ClipProgress,
     finished: Callable[[J, R], None],
     *,
+    failed: Callable[[J, BaseException], None] | None = None,
     workers: int = 1,
     executor: Executor | JobBackend | None = None,
 ) -> None:
@@ -211,19 +213,32 @@ def run_jobs(
     ends, ``on_frames`` for every frame report. Inline for one worker and no executor (in job
     order), else on ``executor`` or a local pool of ``workers`` (in order of completion).
 
-    An error of a task or of a callback cancels the jobs not yet started and propagates.
+    An error of a task or of a callback cancels the jobs not yet started and propagates; a
+    task's error is first shown to ``failed(job, error)``, on the calling thread, which may
+    raise an error that says more (it propagates instead).
     """
     if executor is None and workers <= 1:
         for job in jobs:
-            finished(job, task(job, on_frames))
+            finished(job, _result_of(job, partial(task, job, on_frames), failed))
         return
     if executor is not None:
         backend = ExecutorBackend(executor) if isinstance(executor, Executor) else executor
-        _run_on(backend, task, jobs, on_frames, finished)
+        _run_on(backend, task, jobs, on_frames, finished, failed)
         return
     module = getattr(task, "__module__", None)
     with ProcessPoolBackend(workers, preload=[module] if module else []) as pool:
-        _run_on(pool, task, jobs, on_frames, finished)
+        _run_on(pool, task, jobs, on_frames, finished, failed)
+
+
+def _result_of(
+    job: J, get: Callable[[], R], failed: Callable[[J, BaseException], None] | None
+) -> R:
+    try:
+        return get()
+    except BaseException as exc:
+        if failed is not None:
+            failed(job, exc)
+        raise
 
 
 def _run_on(
@@ -232,6 +247,7 @@ def _run_on(
     jobs: Sequence[J],
     on_frames: ClipProgress,
     finished: Callable[[J, R], None],
+    failed: Callable[[J, BaseException], None] | None,
 ) -> None:
     pending: dict[Future[R], J] = {backend.submit(task, job): job for job in jobs}
     try:
@@ -239,7 +255,8 @@ def _run_on(
             done, _ = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
             _report(backend, on_frames)
             for fut in done:
-                finished(pending.pop(fut), fut.result())
+                job = pending.pop(fut)
+                finished(job, _result_of(job, fut.result, failed))
         _report(backend, on_frames)
     finally:
         for fut in pending:

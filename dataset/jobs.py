@@ -2,34 +2,43 @@
 
 A ``ClipJob`` is what crosses to wherever the clip is curated (small and picklable); a
 ``ClipSummary`` is what comes back (everything of the clip but its rows). The rows wait in a
-cache file, ``OUT/.work/{clip}.parquet``, whose schema metadata holds the summary and the key it
-was computed under; an interrupted run resumes from every whole, matching cache file.
+cache file, ``OUT/.work/{clip}.arrow`` (Arrow IPC: written as the rows lie in memory, read back
+memory-mapped), whose schema metadata holds the summary and the key it was computed under; an
+interrupted run resumes from every whole, matching cache file.
+
+Every source's bytes are checked against the manifest's sha256 before its clip is cached or
+trusted: beside the curation on the worker (``source_checked``), or, for a local pool, by the
+run's own process (``RunChecks``) while the pool's workers start, and the worker then leaves its
+rows pending until the run commits them (``commit_cached``).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+import os
+import threading
+from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
+from pyarrow import ipc
 
 from dataset.errors import CurationError, SourceChangedError, SourceMismatchError
-from dataset.shards import write_table_atomic
 from dataset.stats import RunningStats
 from schemas.conditions import ClipName
 from schemas.dataset import CurationParameters, FeatureStats
 from schemas.errors import SchemaError
-from schemas.files import sha256_file
+from schemas.files import TEMP_SUFFIX, HashStoppedError, atomic_path, sha256_file
 from schemas.manifest import Split, SplitManifest, Trim
 from schemas.session import CropBox, SessionInfo
 
 #: Where per-clip results wait until the shards are written.
 WORK_DIR = ".work"
+#: The suffix of a cached clip's file under ``WORK_DIR``.
+CACHE_SUFFIX = ".arrow"
 #: The schema-metadata key of a cached clip result.
 _CACHE_KEY = b"forcekit_clip"
 
@@ -103,11 +112,20 @@ class ClipJob:
     camera_latency_s: float | None = None
     salvage: bool = False
     """Curate a damaged source's intact chunks (else a damaged source is refused)."""
+    checked_by_run: bool = False
+    """The run checks the source's hash itself (``RunChecks``): the task does not, and leaves
+    its rows at ``pending_path`` for the run to commit once the hash matches."""
 
     @property
     def cache_path(self) -> Path:
-        """Where the clip's rows wait (a table of ``shard_schema()``)."""
-        return self.work_dir / f"{self.clip}.parquet"
+        """Where the clip's rows wait (a table of ``shard_schema()``, Arrow IPC)."""
+        return self.work_dir / f"{self.clip}{CACHE_SUFFIX}"
+
+    @property
+    def pending_path(self) -> Path:
+        """Where a ``checked_by_run`` task leaves the rows until the run commits them (a
+        temporary's name, so that a run killed meanwhile leaves nothing a rerun would trust)."""
+        return self.work_dir / f".{self.clip}.pending{TEMP_SUFFIX}"
 
     @property
     def cache_key(self) -> str:
@@ -123,10 +141,11 @@ class ClipJob:
         )
 
 
-def check_source(job: ClipJob) -> None:
-    """Refuse a source whose bytes differ from the manifest's hash."""
+def check_source(job: ClipJob, stop: threading.Event | None = None) -> None:
+    """Refuse a source whose bytes differ from the manifest's hash (``HashStoppedError`` once
+    ``stop`` is set)."""
     try:
-        actual = sha256_file(job.source)
+        actual = sha256_file(job.source, stop=None if stop is None else stop.is_set)
     except OSError as exc:
         raise CurationError(f"{job.source}: cannot read source: {exc.strerror or exc}") from exc
     if actual != job.sha256:
@@ -182,7 +201,8 @@ def load_cached(job: ClipJob) -> ClipSummary | None:
     if not job.cache_path.exists():
         return None
     try:
-        meta = pq.read_schema(job.cache_path).metadata or {}
+        with pa.memory_map(str(job.cache_path)) as source:
+            meta = ipc.open_file(source).schema.metadata or {}
     except (OSError, pa.ArrowInvalid):
         return None
     raw = meta.get(_CACHE_KEY)
@@ -195,21 +215,87 @@ def load_cached(job: ClipJob) -> ClipSummary | None:
 
 
 def store_cached(job: ClipJob, table: pa.Table, summary: ClipSummary) -> None:
-    """Cache a clip's rows with its summary and key (the file appears whole or not at all)."""
+    """Cache a clip's rows with its summary and key (the file appears whole or not at all), at
+    ``pending_path`` for a ``checked_by_run`` job, else at ``cache_path``."""
     entry = json.dumps({"key": job.cache_key, "summary": summary.to_json()})
     tagged = table.replace_schema_metadata(
         {**(table.schema.metadata or {}), _CACHE_KEY: entry.encode()}
     )
-    job.cache_path.parent.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(tagged, job.cache_path, digest=False)
+    path = job.pending_path if job.checked_by_run else job.cache_path
+    try:
+        with (
+            atomic_path(path) as tmp,
+            pa.OSFile(str(tmp), "wb") as sink,
+            ipc.new_file(sink, tagged.schema) as writer,
+        ):
+            writer.write_table(tagged)
+    except OSError as exc:
+        raise CurationError(
+            f"clip {job.clip}: cannot write its cache {path}: {exc.strerror or exc}"
+        ) from exc
+
+
+def commit_cached(job: ClipJob) -> None:
+    """Move a ``checked_by_run`` job's pending rows to its cache (once its source checked)."""
+    os.replace(job.pending_path, job.cache_path)
 
 
 def read_cached_rows(job: ClipJob) -> pa.Table:
-    """A cached clip's rows, without the cache's metadata (as the shards take them).
+    """A cached clip's rows, without the cache's metadata (as the shards take them), mapped
+    from the file rather than copied."""
+    with pa.memory_map(str(job.cache_path)) as source:
+        table = ipc.open_file(source).read_all()
+    return table.replace_schema_metadata(None)
 
-    Read through ``ParquetFile``, not ``pq.read_table``, whose dataset layer imports pandas.
+
+class RunChecks:
+    """The run's own check of its jobs' sources, on one thread, in job order, from the moment
+    the pool is asked to start: its workers then hash nothing.
+
+    A worker's hash costs about 0.25 s of CPU per 250 MB session, and with a worker on every
+    core it adds to each worker's run; the run's process is idle meanwhile, and its first
+    sources are hashed while the pool's fork server still imports curation.
     """
-    return pq.ParquetFile(job.cache_path).read().replace_schema_metadata(None)
+
+    def __init__(self, jobs: Sequence[ClipJob]) -> None:
+        self._checks: dict[str, Future[None]] = {j.clip: Future() for j in jobs}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=self._run, args=(list(jobs),), name="source-checks", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self, jobs: list[ClipJob]) -> None:
+        for job in jobs:
+            check = self._checks[job.clip]
+            if self._stop.is_set():
+                check.cancel()
+                continue
+            try:
+                check_source(job, self._stop)
+            except HashStoppedError:
+                check.cancel()
+            except BaseException as exc:  # handed to whoever waits for the clip
+                check.set_exception(exc)
+            else:
+                check.set_result(None)
+
+    def wait(self, job: ClipJob) -> None:
+        """Wait for ``job``'s check; its error (``SourceChangedError``, an unreadable source)
+        if it failed."""
+        self._checks[job.clip].result()
+
+    def first_failure(self) -> BaseException | None:
+        """The error of the first check that has failed so far (None while none has)."""
+        for check in self._checks.values():
+            if check.done() and not check.cancelled() and check.exception() is not None:
+                return check.exception()
+        return None
+
+    def close(self) -> None:
+        """Stop checking (the check under way ends within a block) and wait for the thread."""
+        self._stop.set()
+        self._thread.join()
 
 
 def resolve_sessions_root(manifest: SplitManifest, manifest_path: Path) -> Path:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -18,11 +18,21 @@ HASH_BLOCK_BYTES = 1 << 20
 TEMP_SUFFIX = ".tmp"
 
 
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes; ``OSError`` propagates (callers name what the file is)."""
+class HashStoppedError(Exception):
+    """A ``sha256_file`` whose ``stop`` said to stop before the file's end."""
+
+
+def sha256_file(path: Path, *, stop: Callable[[], bool] | None = None) -> str:
+    """Hex sha256 of a file's bytes; ``OSError`` propagates (callers name what the file is).
+
+    ``stop`` is asked before each block (``HASH_BLOCK_BYTES``); ``HashStoppedError`` is raised once
+    it says True, so that a hash nobody waits for any more ends within a block.
+    """
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(HASH_BLOCK_BYTES):
+            if stop is not None and stop():
+                raise HashStoppedError(str(path))
             digest.update(block)
     return digest.hexdigest()
 

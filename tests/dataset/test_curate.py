@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import shutil
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import CancelledError, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +15,15 @@ from dataset.align import align_clip
 from dataset.curate import CurationEvent, curate_clip, curate_dataset, run_job
 from dataset.errors import OutputExistsError, SourceChangedError, SourceMismatchError
 from dataset.images import decode
-from dataset.jobs import WORK_DIR, ClipJob, plan_jobs
+from dataset.jobs import (
+    WORK_DIR,
+    ClipJob,
+    RunChecks,
+    commit_cached,
+    load_cached,
+    plan_jobs,
+    read_cached_rows,
+)
 from dataset.shards import read_split
 from dataset.stats import RunningStats
 from schemas.dataset import CurationParameters, DatasetInfo, QualityFlag, load_dataset_info
@@ -169,7 +177,7 @@ def test_an_interrupted_run_leaves_no_shard_and_the_next_finishes(
     with pytest.raises(_StopError):
         curate_dataset(manifest, target, PARAMS, on_event=stop_after_two)
     assert not list(target.rglob("*.parquet")) or not (target / "data").exists()
-    assert len(list((target / ".work").glob("*.parquet"))) == 2
+    assert len(list((target / ".work").glob("*.arrow"))) == 2
     assert not (target / "info.json").exists()
 
     events: list[CurationEvent] = []
@@ -239,7 +247,7 @@ def test_a_failed_run_says_where_the_clips_it_finished_wait(sessions: Path, tmp_
     message = str(caught.value)
     assert message.startswith("clip R1_M1_T1_01: ")
     assert f"kept in {out / '.work'}: a rerun resumes from them" in message
-    assert len(list((out / ".work").glob("*.parquet"))) == 3
+    assert len(list((out / ".work").glob("*.arrow"))) == 3
 
 
 def test_a_changed_source_is_refused_naming_clip_and_file(sessions: Path, tmp_path: Path) -> None:
@@ -286,6 +294,80 @@ def test_a_cached_clip_whose_source_changed_is_refused(sessions: Path, tmp_path:
         f.write(b"\0")
     with pytest.raises(SourceChangedError, match="the source changed"):
         run_job(job)
+
+
+def _fail_to_hash(path: Path, **_kw: object) -> str:
+    raise AssertionError(f"{path} was hashed by the task")
+
+
+def test_a_job_the_run_checks_hashes_nothing_and_leaves_its_rows_pending(
+    sessions: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    copy = tmp_path / "sessions"
+    shutil.copytree(sessions, copy)
+    job = dataclasses.replace(_one_job(copy, tmp_path), checked_by_run=True)
+    monkeypatch.setattr("dataset.jobs.sha256_file", _fail_to_hash)
+    summary = run_job(job)
+    assert job.pending_path.exists() and not job.cache_path.exists()
+    assert load_cached(job) is None  # nothing pending is trusted
+    commit_cached(job)
+    assert not job.pending_path.exists()
+    cached = load_cached(job)
+    assert cached is not None and cached.cached and cached.rows == summary.rows
+    assert read_cached_rows(job).num_rows == summary.rows
+    assert run_job(job).cached  # a committed clip is reused, still without hashing
+
+
+def test_run_checks_name_the_changed_source_and_stop_when_closed(
+    sessions: Path, tmp_path: Path
+) -> None:
+    copy = tmp_path / "sessions"
+    shutil.copytree(sessions, copy)
+    manifest = fx.write_manifest(copy, ASSIGNMENT, tmp_path / "manifest.json")
+    jobs = plan_jobs(load_manifest(manifest), copy, PARAMS, tmp_path / "out" / WORK_DIR)
+    with open(copy / "L2_M1_T1_01.mcap", "ab") as f:
+        f.write(b"\0")
+    checks = RunChecks(jobs)
+    try:
+        by_clip = {j.clip: j for j in jobs}
+        checks.wait(by_clip["C_M1_T1_01"])
+        with pytest.raises(SourceChangedError, match=r"^clip L2_M1_T1_01: "):
+            checks.wait(by_clip["L2_M1_T1_01"])
+        assert isinstance(checks.first_failure(), SourceChangedError)
+    finally:
+        checks.close()
+
+    big = tmp_path / "big" / "C_M1_T1_01.mcap"  # a source that takes a while to hash
+    big.parent.mkdir()
+    with open(big, "wb") as f:
+        f.truncate(512 << 20)
+    slow = [dataclasses.replace(jobs[0], source=big), jobs[1]]
+    checks = RunChecks(slow)
+    checks.close()  # stops within a block of the first source
+    for job in slow:
+        with pytest.raises(CancelledError):
+            checks.wait(job)
+
+
+@pytest.mark.parametrize("damage", ["changed", "cut short"])
+def test_on_a_process_pool_a_changed_source_is_refused_and_none_of_it_kept(
+    sessions: Path, tmp_path: Path, damage: str
+) -> None:
+    copy = tmp_path / "sessions"
+    shutil.copytree(sessions, copy)
+    manifest = fx.write_manifest(copy, ASSIGNMENT, tmp_path / "manifest.json")
+    source = copy / "L2_M1_T1_01.mcap"
+    data = source.read_bytes()
+    source.write_bytes(data + b"\0" if damage == "changed" else data[: len(data) // 2])
+    out = tmp_path / "out"
+    # Cut short, the worker's own read fails too (in the worker, whose warnings stay there):
+    # the changed source is still what the run reports.
+    with pytest.raises(SourceChangedError, match=r"^clip L2_M1_T1_01: .*L2_M1_T1_01\.mcap"):
+        curate_dataset(manifest, out, PARAMS, workers=2)
+    assert not list(out.rglob("shard-*.parquet"))
+    work = out / WORK_DIR
+    assert not (work / "L2_M1_T1_01.arrow").exists()
+    assert not list(out.rglob("*.tmp"))  # nothing pending is left to be trusted
 
 
 def test_no_crop_keeps_the_recorded_png_bytes(sessions: Path) -> None:

@@ -96,3 +96,41 @@ def test_a_failing_task_propagates_from_the_executor() -> None:
     with ThreadPoolExecutor(1) as pool, pytest.raises(_TaskError, match="job 2"):
         run_jobs(_fail_on_two, [1, 2, 3], rec.on_frames, rec.done, executor=pool)
     assert 2 not in rec.finished
+
+
+class _SaysMoreError(Exception):
+    pass
+
+
+@pytest.mark.parametrize("where", ["inline", "executor"])
+def test_failed_sees_the_failing_job_and_may_raise_an_error_that_says_more(where: str) -> None:
+    rec = _Recorder()
+    seen: list[tuple[int, str]] = []
+
+    def failed(job: int, exc: BaseException) -> None:
+        seen.append((job, str(exc)))
+        raise _SaysMoreError(f"job {job} failed") from exc
+
+    with ThreadPoolExecutor(1) as pool, pytest.raises(_SaysMoreError, match="job 2") as caught:
+        run_jobs(
+            _fail_on_two,
+            [1, 2, 3],
+            rec.on_frames,
+            rec.done,
+            failed=failed,
+            executor=pool if where == "executor" else None,
+        )
+    assert seen == [(2, "job 2")]
+    assert isinstance(caught.value.__cause__, _TaskError)
+    assert 2 not in rec.finished
+
+
+def test_a_failed_that_returns_lets_the_tasks_own_error_propagate() -> None:
+    seen: list[int] = []
+    rec = _Recorder()
+    with pytest.raises(_TaskError, match="job 2"):
+        run_jobs(
+            _fail_on_two, [1, 2, 3], rec.on_frames, rec.done, failed=lambda j, _e: seen.append(j)
+        )
+    assert seen == [2]
+    assert rec.order == [1]

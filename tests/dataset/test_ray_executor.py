@@ -150,7 +150,7 @@ def test_a_run_interrupted_under_ray_resumes(
         curate_dataset(manifest, out, PARAMS, executor=backend, on_event=stop_after_one)
     assert not (out / "info.json").exists()
     assert not list(out.rglob("shard-*.parquet"))
-    kept = {p.stem for p in (out / ".work").glob("*.parquet")}
+    kept = {p.stem for p in (out / ".work").glob("*.arrow")}
     assert set(done) <= kept
 
     events: list[CurationEvent] = []

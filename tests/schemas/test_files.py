@@ -7,7 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from schemas.files import HASH_BLOCK_BYTES, atomic_path, sha256_file, write_bytes_atomic
+from schemas.files import (
+    HASH_BLOCK_BYTES,
+    HashStoppedError,
+    atomic_path,
+    sha256_file,
+    write_bytes_atomic,
+)
 
 
 def test_sha256_of_a_file_spanning_several_blocks(tmp_path: Path) -> None:
@@ -39,3 +45,21 @@ def test_a_failed_atomic_write_keeps_the_old_file_and_removes_the_temporary(
         raise _BoomError
     assert path.read_bytes() == b"whole"
     assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
+
+
+def test_sha256_file_stops_within_a_block_once_told(tmp_path: Path) -> None:
+    path = tmp_path / "big.bin"
+    path.write_bytes(bytes(3 * HASH_BLOCK_BYTES))
+    asked: list[int] = []
+
+    def stop() -> bool:
+        asked.append(1)
+        return len(asked) >= 2
+
+    with pytest.raises(HashStoppedError, match=r"big\.bin"):
+        sha256_file(path, stop=stop)
+    assert len(asked) == 2  # asked before each block; the second answer stopped it
+    assert (
+        sha256_file(path, stop=lambda: False)
+        == hashlib.sha256(bytes(3 * HASH_BLOCK_BYTES)).hexdigest()
+    )
