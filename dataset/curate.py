@@ -68,7 +68,7 @@ from schemas.files import TEMP_SUFFIX, write_bytes_atomic
 from schemas.manifest import Split, SplitManifest, Trim, load_manifest
 from schemas.session import CropBox, SessionInfo
 from schemas.version import software_version
-from sessions.decode import decode_image
+from sessions.decode import image_payload
 from sessions.errors import SessionDamagedError
 from sessions.reader import SessionReader
 
@@ -230,8 +230,12 @@ def _process_images(
             )
         if not wanted[i]:
             continue
-        fmt, data, _stamp = decode_image(raw.data)
-        out.append(process_frame(data, fmt, plan, f"{reader.path}: frame {i}"))
+        where = f"{reader.path}: frame {i}"
+        try:
+            frame = image_payload(raw.data)
+        except Exception as exc:  # protobuf's DecodeError derives from Exception
+            raise CurationError(f"{where}: not a foxglove.CompressedImage ({exc})") from exc
+        out.append(process_frame(frame.data, frame.format, plan, where))
         if progress is not None and (len(out) % _PROGRESS_EVERY == 0 or len(out) == total):
             progress(clip, len(out), total)
     if len(out) != total:

@@ -47,7 +47,7 @@ class ImagePlan:
         return (width, height)
 
 
-def decode(data: bytes, where: str) -> U8:
+def decode(data: bytes | memoryview, where: str) -> U8:
     """Decode PNG or JPEG bytes to a BGR (or grey) array; ``where`` names the frame."""
     buf = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
@@ -81,8 +81,10 @@ def encode_png(img: U8, where: str) -> bytes:
     return bytes(buf.tobytes())
 
 
-def process_frame(data: bytes, image_format: str, plan: ImagePlan, where: str) -> bytes:
+def process_frame(
+    data: bytes | memoryview, image_format: str, plan: ImagePlan, where: str
+) -> bytes:
     """One recorded frame → curated PNG bytes (the recorded bytes if nothing changes)."""
     if plan.passthrough and image_format.lower() == "png":
-        return data
+        return bytes(data)
     return encode_png(crop_resize(decode(data, where), plan, where), where)

@@ -3,7 +3,8 @@ models are contract 1's schemas), camera images through Foxglove's protobuf.
 
 This is the one place a session file's JSON becomes Python objects: the reader's arrays,
 ``iter_decoded`` and inspection all decode here, so a message that breaks its schema is refused
-the same way everywhere, with the file, topic and log time in the error.
+the same way everywhere, with the file, topic and log time in the error. Camera frames are
+found on their wire bytes where they are as a recorder writes them (``sessions.image_wire``).
 
 Bulk decoding (``decode_columns``, the reader's arrays) validates a topic's messages in one
 ``validate_json`` call against a typed dict *derived from the model* (``row_adapter``: each
@@ -25,6 +26,7 @@ from typing_extensions import TypedDict
 
 from schemas.messages import Message
 from sessions.errors import SessionFormatError
+from sessions.image_wire import ImageFields, image_fields
 from sessions.records import ChunkMessage
 
 
@@ -150,9 +152,25 @@ def decode_columns(
     return Columns(model, rows)
 
 
-def decode_image(data: bytes) -> tuple[str, bytes, int]:
-    """A ``foxglove.CompressedImage`` payload's (format, encoded image bytes, timestamp ns)."""
+def image_payload(data: bytes) -> ImageFields:
+    """A ``foxglove.CompressedImage`` payload's format, encoded image and timestamp (ns).
+
+    The image is a view of ``data`` where the payload is as a recorder writes it
+    (``sessions.image_wire``), else a copy that protobuf's decoder made; a payload protobuf
+    refuses raises its ``DecodeError`` (a timestamp out of its range, ``ValueError``).
+    """
+    fields = image_fields(data)
+    if fields is not None:
+        return fields
     from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
     msg = CompressedImage.FromString(data)
-    return str(msg.format), bytes(msg.data), int(msg.timestamp.ToNanoseconds())
+    return ImageFields(
+        str(msg.format), memoryview(bytes(msg.data)), int(msg.timestamp.ToNanoseconds())
+    )
+
+
+def decode_image(data: bytes) -> tuple[str, bytes, int]:
+    """A ``foxglove.CompressedImage`` payload's (format, encoded image bytes, timestamp ns)."""
+    fmt, image, stamp = image_payload(data)
+    return fmt, bytes(image), stamp

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import shutil
+from collections.abc import Iterator
 from concurrent.futures import CancelledError, ThreadPoolExecutor
 from pathlib import Path
 
@@ -13,7 +14,12 @@ import pytest
 
 from dataset.align import align_clip
 from dataset.curate import CurationEvent, curate_clip, curate_dataset, run_job
-from dataset.errors import OutputExistsError, SourceChangedError, SourceMismatchError
+from dataset.errors import (
+    CurationError,
+    OutputExistsError,
+    SourceChangedError,
+    SourceMismatchError,
+)
 from dataset.images import decode
 from dataset.jobs import (
     WORK_DIR,
@@ -28,7 +34,7 @@ from dataset.shards import read_split
 from dataset.stats import RunningStats
 from schemas.dataset import CurationParameters, DatasetInfo, QualityFlag, load_dataset_info
 from schemas.manifest import Split, SplitManifest, Trim, load_manifest
-from sessions.reader import SessionReader
+from sessions.reader import RawMessage, SessionReader
 from tests.dataset import fixtures_curation as fx
 
 ASSIGNMENT = {
@@ -368,6 +374,22 @@ def test_on_a_process_pool_a_changed_source_is_refused_and_none_of_it_kept(
     work = out / WORK_DIR
     assert not (work / "L2_M1_T1_01.arrow").exists()
     assert not list(out.rglob("*.tmp"))  # nothing pending is left to be trusted
+
+
+def test_a_frame_that_is_no_compressed_image_is_refused_naming_file_and_frame(
+    sessions: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    read = SessionReader.iter_raw
+
+    def garbled(self: SessionReader, wanted: list[str] | None = None) -> Iterator[RawMessage]:
+        for i, raw in enumerate(read(self, wanted)):
+            yield raw._replace(data=b"\xff\xff") if i == 3 else raw
+
+    monkeypatch.setattr(SessionReader, "iter_raw", garbled)
+    with pytest.raises(
+        CurationError, match=r"C_M1_T1_02\.mcap: frame 3: not a foxglove\.CompressedImage"
+    ):
+        curate_clip(sessions / "C_M1_T1_02.mcap", PARAMS, Trim())
 
 
 def test_no_crop_keeps_the_recorded_png_bytes(sessions: Path) -> None:
