@@ -21,7 +21,6 @@ from typing import BinaryIO
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from dataset.errors import DatasetError
@@ -179,6 +178,8 @@ def row_bytes(table: pa.Table) -> list[int]:
     images = table.column("image").combine_chunks()
     data = images.field("bytes")
     if data.null_count:  # never in curated rows; pyarrow's null handling imports pandas
+        import pyarrow.compute as pc  # here: its import costs every curation worker 40 ms
+
         lengths = pc.binary_length(data).fill_null(0).to_pylist()
     else:  # the steps of its int32 offsets buffer
         offsets = np.frombuffer(data.buffers()[1], dtype=np.int32)

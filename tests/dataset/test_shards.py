@@ -14,14 +14,18 @@ import pytest
 
 from dataset.shards import (
     ROW_GROUP_ROWS,
+    ROW_OVERHEAD_BYTES,
     ShardError,
     SplitShardWriter,
     iter_split_batches,
     read_split,
+    row_bytes,
     shard_schema,
 )
 from schemas.dataset import ROW_COLUMNS
 from schemas.manifest import Split
+
+ROW_COLUMNS_INDEX = {name: i for i, name in enumerate(ROW_COLUMNS)}
 
 
 def _png(value: int, side: int = 8) -> bytes:
@@ -141,3 +145,20 @@ def test_hugging_face_datasets_decodes_images(tmp_path: Path) -> None:
     assert row["image"].size == (8, 8)
     assert np.asarray(row["image"])[0, 0, 0] == 1  # frame 1 of the second clip
     assert len(row["state"]) == 54
+
+
+def test_row_bytes_counts_a_missing_image_as_its_overhead_alone() -> None:
+    table = _table("C_M1_T1_01", 3)
+    images = table.column("image").combine_chunks()
+    data = pa.array([_png(1), None, _png(2)], type=pa.binary())
+    holed = table.set_column(
+        ROW_COLUMNS_INDEX["image"],
+        table.schema.field("image"),
+        pa.StructArray.from_arrays([data, images.field("path")], fields=list(images.type)),
+    )
+    assert row_bytes(holed) == [
+        len(_png(1)) + ROW_OVERHEAD_BYTES,
+        ROW_OVERHEAD_BYTES,
+        len(_png(2)) + ROW_OVERHEAD_BYTES,
+    ]
+    assert row_bytes(table) == [len(_png(r)) + ROW_OVERHEAD_BYTES for r in range(3)]
