@@ -12,15 +12,19 @@ field's type and constraints, the model's ``extra`` setting), not into model ins
 checks are the model's, but building a model per message cost about as much as parsing the
 JSON (``bench/read.py``). Fields the message leaves out take the model's default
 (``Columns``). A model with validators of its own is validated through the model itself.
+Before pydantic, msgspec tries the topic against a struct derived from the model the same way
+(``sessions.typed_rows``, about a quarter of the cost); whatever it refuses, pydantic decides.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import cache
+from operator import attrgetter
 from pathlib import Path
 from typing import Annotated, Any, NotRequired
 
+import msgspec
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 from typing_extensions import TypedDict
 
@@ -28,6 +32,7 @@ from schemas.messages import Message
 from sessions.errors import SessionFormatError
 from sessions.image_wire import ImageFields, image_fields
 from sessions.records import ChunkMessage
+from sessions.typed_rows import rows_decoder
 
 
 def first_errors(exc: ValidationError, limit: int = 3) -> str:
@@ -114,18 +119,23 @@ class _ModelRows:
 class Columns:
     """A topic's validated messages, read a field at a time (``columns["force_n"]``).
 
-    A field a message leaves out reads as the model's default (shared, not copied: read only).
+    ``rows`` are dicts (pydantic's), where a field a message leaves out reads as the model's
+    default (shared, not copied: read only), or ``typed`` structs (msgspec's), whose every
+    field is filled.
     """
 
-    def __init__(self, model: type[Message], rows: list[dict[str, Any]]) -> None:
+    def __init__(self, model: type[Message], rows: list[Any], *, typed: bool = False) -> None:
         self.model = model
         self.rows = rows
+        self.typed = typed
 
     def __len__(self) -> int:
         return len(self.rows)
 
     def __getitem__(self, name: str) -> list[Any]:
         info = self.model.model_fields[name]
+        if self.typed:
+            return list(map(attrgetter(name), self.rows))
         if info.is_required():
             return [r[name] for r in self.rows]
         default = info.get_default(call_default_factory=True)
@@ -140,12 +150,26 @@ def decode_columns(
     path: Path, topic: str, model: type[Message], msgs: Sequence[ChunkMessage]
 ) -> Columns:
     """Every message of ``msgs`` validated against ``model``'s fields, in one pass over their
-    JSON; on failure the messages are validated one by one to name the first bad one."""
+    JSON (msgspec's where it checks the model exactly, ``sessions.typed_rows``, else or where
+    it refuses, pydantic's); on failure the messages are validated one by one to name the
+    first bad one."""
     if not msgs:
         return Columns(model, [])
+    joined = b"[" + b",".join(m.data for m in msgs) + b"]"
+    decoder = rows_decoder(model)
+    if decoder is not None:
+        try:
+            typed = decoder.decode(joined)
+        except (msgspec.DecodeError, ValueError):  # not JSON, UTF-8 or the struct's
+            pass  # pydantic decides
+        else:
+            if len(typed) == len(msgs):
+                return Columns(model, typed, typed=True)
     try:
-        rows = row_adapter(model).validate_json(b"[" + b",".join(m.data for m in msgs) + b"]")
+        rows = row_adapter(model).validate_json(joined)
     except ValidationError:
+        rows = None
+    if rows is None or len(rows) != len(msgs):  # a payload holding two values, say
         for m in msgs:
             decode_message(path, topic, model, m)
         raise SessionFormatError(f"{path}: topic {topic}: messages do not decode") from None
