@@ -3,8 +3,8 @@
 The floor is what the same frames cost to decode, crop, resize and PNG-encode alone (the
 ``dataset.images`` calls curation makes, nothing else), measured in the same run with the same
 number of processes. Curation adds hashing the source, reading and decoding every stream,
-clock fits, filtering, resampling, the per-clip cache and the shards. Done means curation within
-25% of the floor (ratio ≥ 0.75).
+clock fits, filtering, resampling, the per-clip cache and the shards. Done means a ratio to the
+floor of at least 0.85 with one worker and 0.8 per worker with two (``GOALS``).
 
 Each worker count runs on the local process pool and on Ray (``--executors``): a local Ray of
 that many CPUs, started before the clock starts and stopped after (its start-up is not timed;
@@ -13,13 +13,18 @@ scaling figure is total frames/s at 2 workers over total frames/s at 1, per exec
 means >= 1.7 on 2 cores.
 
 Run: ``.venv/bin/python bench/curate.py`` (simulates 960×540 sessions into a temporary folder;
-``--sessions DIR`` reuses sessions from ``acq simulate``). The machine may be shared: figures
-from one run compare with each other, not with another run's.
+``--sessions DIR`` reuses sessions from ``acq simulate``). The machine may be shared and its
+speed drifts within seconds: each worker count runs ``--repeat`` rounds (floor, curation, floor,
+...), holds each curation against the floors on either side of it, and prints the median and
+every round. Figures from one run compare with each other, not with another run's.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import statistics
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -51,6 +56,9 @@ def simulate(directory: Path, clips: int, seconds: float) -> list[Path]:
         paths.append(path)
     return paths
 
+
+#: The ratio to the floor that done means, per worker count (2 for any larger count).
+GOALS = {1: 0.85, 2: 0.8}
 
 _BARRIER: Any = None
 
@@ -117,6 +125,7 @@ def curate_fps(
     manifest_path = tmp / f"manifest-{workers}.json"
     manifest_path.write_text(manifest.model_dump_json())
     out = tmp / f"dataset-{executor}-{workers}"
+    shutil.rmtree(out, ignore_errors=True)  # an earlier round's: it would be reused, not curated
     if executor == "process":
         t0 = time.perf_counter()
         info = curate_dataset(manifest_path, out, params, workers=workers)
@@ -143,6 +152,13 @@ def main() -> None:
     parser.add_argument(
         "--executors", nargs="+", default=["process", "ray"], choices=["process", "ray"]
     )
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="Rounds per worker count: floor, curation, floor, curation, ... floor; each "
+        "curation against the floors on either side of it, the median reported.",
+    )
     args = parser.parse_args()
     params = CurationParameters()  # the default: tissue crop, 224×224, interp
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -153,27 +169,39 @@ def main() -> None:
         paths = simulate(where, args.clips, args.seconds)
         print(
             f"{len(paths)} sessions of {args.seconds:.0f} s at 960x540 ready in "
-            f"{time.perf_counter() - t0:.1f} s"
+            f"{time.perf_counter() - t0:.1f} s; load {os.getloadavg()[0]:.2f}"
         )
         total: dict[tuple[str, int], float] = {}
         floors: dict[int, float] = {}
         for workers in args.workers:
-            # Floor before and after curation: the machine is shared, its load drifts.
-            before = floor_fps(paths, params, workers)
-            fps = {ex: curate_fps(paths, params, workers, tmp, ex) for ex in args.executors}
-            after = floor_fps(paths, params, workers)
-            floor = (before + after) / 2
+            # Floors between curations: the machine may be shared and its speed drifts, so
+            # each curation is held against the floors measured just before and just after it.
+            floor_runs = [floor_fps(paths, params, workers)]
+            runs: dict[str, list[float]] = {ex: [] for ex in args.executors}
+            ratios: dict[str, list[float]] = {ex: [] for ex in args.executors}
+            for _ in range(args.repeat):
+                fps = {ex: curate_fps(paths, params, workers, tmp, ex) for ex in args.executors}
+                floor_runs.append(floor_fps(paths, params, workers))
+                around = (floor_runs[-2] + floor_runs[-1]) / 2
+                for ex, value in fps.items():
+                    runs[ex].append(value)
+                    ratios[ex].append(value / around)
+            floor = statistics.median(floor_runs)
             floors[workers] = floor * workers
             print(
-                f"{workers} worker(s): floor {floor:6.1f} frames/s per worker "
-                f"(decode+crop+resize+encode; {before:.1f} before, {after:.1f} after)"
+                f"{workers} worker(s): floor {floor:6.1f} frames/s per worker, median "
+                f"(decode+crop+resize+encode; {', '.join(f'{f:.1f}' for f in floor_runs)}); "
+                f"load {os.getloadavg()[0]:.2f}"
             )
-            for ex, value in fps.items():
+            for ex in args.executors:
+                value = statistics.median(runs[ex])
+                ratio = statistics.median(ratios[ex])
                 total[ex, workers] = value * workers
                 print(
                     f"  {ex:7s}: curation {value:6.1f} frames/s per worker, "
-                    f"{value * workers:6.1f} in all; ratio to floor {value / floor:.2f} "
-                    "(done: >= 0.75)"
+                    f"{value * workers:6.1f} in all; ratio to floor {ratio:.2f}, median "
+                    f"({', '.join(f'{r:.2f}' for r in ratios[ex])}; "
+                    f"goal: >= {GOALS.get(workers, GOALS[2]):.2f})"
                 )
         if 1 in args.workers and 2 in args.workers:
             print(
