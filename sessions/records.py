@@ -274,17 +274,33 @@ def chunk_messages(
     ``left_out`` collects where the kept messages without their bytes lie (in write order).
     """
     out: list[ChunkMessage] = []
+    append = out.append
     size = MESSAGE_PREFIX.size
     unpack = MESSAGE_PREFIX.unpack_from
+    header = RECORD_HEADER.unpack_from
+    header_size = RECORD_HEADER.size
+    message = int(Opcode.MESSAGE)
     new = tuple.__new__  # the NamedTuple's own __new__ is a Python call per message
-    for opcode, body, end in chunk_records(data, offset, start, stop):
-        if opcode != Opcode.MESSAGE:
+    last_cid = -1  # messages of a channel come in runs: the set is added to once a run
+    # chunk_records' walk, written out here: this loop runs once a message of every read.
+    pos = start
+    n = len(data) if stop is None else stop
+    while pos < n:
+        if pos + header_size > n:
+            raise RecordDamageError(offset, "record header cut off inside a chunk")
+        opcode, length = header(data, pos)
+        body = pos + header_size
+        pos = end = body + length
+        if end > n:
+            raise RecordDamageError(offset, "record cut off inside a chunk")
+        if opcode != message:
             continue
-        if end - body < size:
+        if length < size:
             raise RecordDamageError(offset, "message record too short inside a chunk")
         cid, seq, log_ns, pub_ns = unpack(data, body)
-        if channels is not None:
+        if channels is not None and cid != last_cid:
             channels.add(cid)
+            last_cid = cid
         if wanted is not None and cid not in wanted:
             continue
         if payload is None or cid in payload:
@@ -293,7 +309,7 @@ def chunk_messages(
             item = b""
             if left_out is not None:
                 left_out.append(new(LeftOut, (log_ns, cid, seq, pub_ns, body + size, end)))
-        out.append(new(ChunkMessage, (log_ns, cid, seq, pub_ns, item)))
+        append(new(ChunkMessage, (log_ns, cid, seq, pub_ns, item)))
     if ordered:
         out.sort(key=log_time_of)
     return out
