@@ -32,7 +32,7 @@ from schemas.messages import Message
 from sessions.errors import SessionFormatError
 from sessions.image_wire import ImageFields, image_fields
 from sessions.records import ChunkMessage
-from sessions.typed_rows import rows_decoder
+from sessions.typed_rows import has_own_validators, rows_decoder
 
 
 def first_errors(exc: ValidationError, limit: int = 3) -> str:
@@ -83,15 +83,7 @@ def row_adapter(model: type[Message]) -> TypeAdapter[list[dict[str, Any]]]:
     Falls back to ``list[model]`` (then each model's fields as a dict) when the model has
     validators beyond its fields' types and constraints, which a typed dict would not run.
     """
-    decorators = model.__pydantic_decorators__
-    if any(
-        (
-            decorators.validators,
-            decorators.field_validators,
-            decorators.root_validators,
-            decorators.model_validators,
-        )
-    ):
+    if has_own_validators(model):
         return _ModelRows(model)  # type: ignore[return-value]
     fields: dict[str, Any] = {}
     for name, info in model.model_fields.items():

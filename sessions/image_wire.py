@@ -56,16 +56,24 @@ def _signed(value: int, bits: int) -> int:
     return value - (1 << bits) if value >> (bits - 1) else value
 
 
+def _tag(buf: bytes, pos: int, end: int) -> tuple[int, int, int] | None:
+    """(field number, wire type, next position) of the field tag at ``pos``; None if cut."""
+    got = _varint(buf, pos, end)
+    if got is None:
+        return None
+    key, pos = got
+    return key >> 3, key & 7, pos
+
+
 def _timestamp_ns(buf: bytes, pos: int, end: int) -> int | None:
     """A ``google.protobuf.Timestamp`` body's ``seconds * 1e9 + nanos``; None if unusual."""
     seconds = nanos = 0
     seen: set[int] = set()
     while pos < end:
-        tag = _varint(buf, pos, end)
+        tag = _tag(buf, pos, end)
         if tag is None:
             return None
-        key, pos = tag
-        field, wire = key >> 3, key & 7
+        field, wire, pos = tag
         if wire != _VARINT or field not in (1, 2) or field in seen:
             return None
         seen.add(field)
@@ -88,11 +96,10 @@ def image_fields(payload: bytes) -> ImageFields | None:
     spans: dict[int, tuple[int, int]] = {}
     pos = 0
     while pos < end:
-        tag = _varint(payload, pos, end)
+        tag = _tag(payload, pos, end)
         if tag is None:
             return None
-        key, pos = tag
-        field, wire = key >> 3, key & 7
+        field, wire, pos = tag
         if wire != _LEN or field not in (_TIMESTAMP, _DATA, _FORMAT, _FRAME_ID) or field in spans:
             return None
         size = _varint(payload, pos, end)

@@ -74,18 +74,24 @@ def _field_type(annotation: Any, metadata: list[Any]) -> Any:
     return Annotated[base, msgspec.Meta(**meta)]
 
 
-@cache
-def row_struct(model: type[BaseModel]) -> type[msgspec.Struct] | None:
-    """A ``msgspec.Struct`` with ``model``'s fields, or None if msgspec cannot check it exactly."""
+def has_own_validators(model: type[BaseModel]) -> bool:
+    """Whether ``model`` validates beyond its fields' types and constraints (which neither a
+    typed dict nor a struct derived from its fields would run)."""
     decorators = model.__pydantic_decorators__
-    if any(
+    return any(
         (
             decorators.validators,
             decorators.field_validators,
             decorators.root_validators,
             decorators.model_validators,
         )
-    ):
+    )
+
+
+@cache
+def row_struct(model: type[BaseModel]) -> type[msgspec.Struct] | None:
+    """A ``msgspec.Struct`` with ``model``'s fields, or None if msgspec cannot check it exactly."""
+    if has_own_validators(model):
         return None
     extra = model.model_config.get("extra") or "ignore"
     if extra not in ("forbid", "ignore"):
