@@ -30,7 +30,7 @@ from dataset import columns as cols
 from dataset.align import align_clip
 from dataset.card import write_dataset_card
 from dataset.errors import CurationError, DatasetError, OutputExistsError
-from dataset.executor import ClipProgress, JobBackend, run_jobs
+from dataset.executor import ClipProgress, JobBackend, run_jobs, uses_local_pool
 from dataset.images import ImagePlan, process_frame
 from dataset.jobs import (
     CACHE_SUFFIX,
@@ -304,7 +304,7 @@ def _execute(
     """Run every job; a local pool's sources are checked by this process (``RunChecks``),
     every other run's beside each task."""
     summaries: dict[str, ClipSummary] = {}
-    checks = RunChecks(jobs) if executor is None and workers > 1 else None
+    checks = RunChecks(jobs) if uses_local_pool(workers, executor) else None
     if checks is not None:
         jobs = [dataclasses.replace(j, checked_by_run=True) for j in jobs]
 

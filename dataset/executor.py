@@ -199,6 +199,12 @@ class ProcessPoolBackend:
         self.close()
 
 
+def uses_local_pool(workers: int, executor: Executor | JobBackend | None) -> bool:
+    """Whether ``run_jobs`` runs on a local process pool (no executor and more than one
+    worker) rather than inline or on the given executor."""
+    return executor is None and workers > 1
+
+
 def run_jobs(
     task: Callable[[J, ClipProgress | None], R],
     jobs: Sequence[J],
@@ -217,13 +223,13 @@ def run_jobs(
     task's error is first shown to ``failed(job, error)``, on the calling thread, which may
     raise an error that says more (it propagates instead).
     """
-    if executor is None and workers <= 1:
-        for job in jobs:
-            finished(job, _result_of(job, partial(task, job, on_frames), failed))
-        return
     if executor is not None:
         backend = ExecutorBackend(executor) if isinstance(executor, Executor) else executor
         _run_on(backend, task, jobs, on_frames, finished, failed)
+        return
+    if not uses_local_pool(workers, executor):
+        for job in jobs:
+            finished(job, _result_of(job, partial(task, job, on_frames), failed))
         return
     module = getattr(task, "__module__", None)
     with ProcessPoolBackend(workers, preload=[module] if module else []) as pool:

@@ -35,7 +35,7 @@ from sessions.arrays import (
     TwistArrays,
     WrenchArrays,
 )
-from sessions.decode import Columns, decode_columns
+from sessions.decode import Columns, decode_columns, image_payload
 from sessions.errors import SessionFormatError
 from sessions.records import ChunkMessage
 
@@ -153,8 +153,6 @@ class Assembler:
 
     def camera(self, *, images: bool) -> CameraArrays:
         """Camera frames with their ``FrameInfo`` (matched by log time and sequence)."""
-        from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-
         items = self.by_topic.get(tp.CAMERA_IMAGE, [])
         info_items = self.by_topic.get(tp.CAMERA_FRAME_INFO, [])
         _info_times, infos = self._decode(tp.CAMERA_FRAME_INFO, FrameInfo)
@@ -194,14 +192,14 @@ class Assembler:
                     formats.append(info_encoding[j])
             if images:
                 try:
-                    msg = CompressedImage.FromString(m.data)
+                    frame = image_payload(m.data)
                 except Exception as exc:  # protobuf's DecodeError derives from Exception
                     raise SessionFormatError(
                         f"{self.path}: topic {tp.CAMERA_IMAGE}, message at log time "
                         f"{m.log_time_ns} ns: not a foxglove.CompressedImage ({exc})"
                     ) from exc
-                formats.append(str(msg.format))
-                frames.append(bytes(msg.data))
+                formats.append(frame.format)
+                frames.append(bytes(frame.data))
             elif j is None:
                 formats.append("")
         return CameraArrays(

@@ -4,13 +4,18 @@ payloads."""
 from __future__ import annotations
 
 import random
+from pathlib import Path
 
 import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from google.protobuf.message import DecodeError
 
+from schemas import topics as tp
+from sessions.assemble import Assembler
 from sessions.decode import decode_image, image_payload
+from sessions.errors import SessionFormatError
 from sessions.image_wire import image_fields
+from sessions.records import ChunkMessage
 
 
 def _written(rng: random.Random) -> bytes:
@@ -96,3 +101,14 @@ def test_broken_payloads_go_to_protobuf_and_are_read_or_refused_as_it_does() -> 
         else:
             assert decode_image(data) == expected
     assert taken > 500 and refused > 500  # both ways were exercised
+
+
+def test_the_readers_arrays_refuse_a_frame_that_is_no_compressed_image() -> None:
+    good = CompressedImage(format="png", data=b"\x89PNG").SerializeToString()
+    frames = [ChunkMessage(5, 1, 0, 0, good), ChunkMessage(6, 1, 1, 0, b"\xff\xff")]
+    with pytest.raises(
+        SessionFormatError, match=r"s\.mcap: topic .*, message at log time 6 ns: not a foxglove"
+    ):
+        Assembler(Path("s.mcap"), {tp.CAMERA_IMAGE: frames}).camera(images=True)
+    camera = Assembler(Path("s.mcap"), {tp.CAMERA_IMAGE: frames[:1]}).camera(images=True)
+    assert camera.images == [b"\x89PNG"] and camera.formats == ["png"]
